@@ -1,0 +1,14 @@
+"""Feeders, components, protection zones, energization, power flow and road graphs."""
+
+from .components import CLASS_NAMES, CLASS_TABLE, ComponentClass, Components
+from .feeder import (Branch, Bus, Capacitor, Depot, Feeder, FeederSettings, Load, ProtectiveDevice,
+                     builtin_feeders, load_feeder)
+from .io import FeederFormatError
+from .roads import RoadGraph
+from .topology import EnergizedState, Topology, energized
+
+__all__ = [
+    "Branch", "Bus", "Capacitor", "CLASS_NAMES", "CLASS_TABLE", "ComponentClass", "Components", "Depot",
+    "EnergizedState", "Feeder", "FeederFormatError", "FeederSettings", "Load", "ProtectiveDevice", "RoadGraph",
+    "Topology", "builtin_feeders", "energized", "load_feeder",
+]

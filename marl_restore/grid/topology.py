@@ -1,0 +1,279 @@
+"""Protection zones, sections and energization.
+
+The feeder is cut at every *device* branch: the feeder breaker, fuses and reclosers
+(protective, they trip on a fault downstream) and switches (manual, operated by crews).
+What remains are *sections*: sets of buses joined by plain lines, transformers and
+regulators. Devices join sections into a graph that is a tree in the normal state.
+
+Energization, given the damaged components and the switch states:
+
+1. A damaged component is a fault in its section (a component on a device branch belongs
+   to the device's downstream section). Service transformers are the exception: each sits
+   behind its own fuse and only drops the load of its bus.
+2. From the source section, walk through closed switches and (untripped) protective devices.
+3. For every faulted section reached, the nearest protective device upstream of it trips,
+   de-energizing everything below that device, fault or not, until the fault is either
+   repaired or isolated by opening a switch between it and the healthy part.
+4. A bus is energized when its section is reached and lies under no tripped device.
+   A load is served when its bus is energized and its service transformer is intact.
+
+The model is stateless: energization is a function of (damage, switch states), which makes
+"re-energize safely after a repair" automatic and keeps every check cheap.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Iterable, Mapping
+
+import numpy as np
+from scipy.sparse.csgraph import connected_components
+import scipy.sparse as sp
+
+__all__ = ["Topology", "EnergizedState", "energized"]
+
+PROTECTIVE = ("breaker", "recloser", "fuse")
+
+
+@dataclass(frozen=True)
+class EnergizedState:
+    """Result of :func:`energized`.
+
+    Attributes:
+        buses: names of energized buses.
+        bus_mask: energized flag per bus (feeder bus order).
+        served_kw: load served (energized bus and intact service transformer).
+        served_mask: per-load served flag (feeder load order).
+    """
+
+    buses: frozenset[str]
+    bus_mask: np.ndarray
+    served_kw: float
+    served_mask: np.ndarray
+
+
+class Topology:
+    """Sections and devices of one feeder; see the module docstring."""
+
+    def __init__(self, feeder):
+        self.feeder = feeder
+        nb, comps = feeder.n_buses, feeder.components
+        prot = {d.branch: d.kind for d in feeder.protection}
+        kinds = []
+        dev_branch = []
+        for k, br in enumerate(feeder.branches):
+            if br.kind == "switch":
+                dev_branch.append(k)
+                kinds.append("switch")
+            elif br.name in prot:
+                dev_branch.append(k)
+                kinds.append(prot[br.name])
+        self.device_branch = np.array(dev_branch, dtype=np.int64)
+        self.device_kind = tuple(kinds)
+        self.device_protective = np.array([k in PROTECTIVE for k in kinds], dtype=bool)
+        is_dev = np.zeros(feeder.n_branches, bool)
+        is_dev[self.device_branch] = True
+        ends = feeder.branch_ends
+        plain = ends[~is_dev]
+        adj = sp.csr_matrix((np.ones(len(plain)), (plain[:, 0], plain[:, 1])), shape=(nb, nb))
+        n_sec, labels = connected_components(adj, directed=False)
+        self.n_sections = int(n_sec)
+        self.bus_section = labels.astype(np.int64)
+        self.source_section = int(labels[feeder.bus_index[feeder.source_bus]])
+        self.device_sections = np.stack([labels[ends[self.device_branch, 0]], labels[ends[self.device_branch, 1]]],
+                                        axis=1) if len(dev_branch) else np.zeros((0, 2), np.int64)
+        # switches in feeder order; device index of each
+        self.switch_branch = np.array([k for k, br in enumerate(feeder.branches) if br.kind == "switch"], np.int64)
+        self.switch_names = tuple(feeder.branches[k].name for k in self.switch_branch)
+        self.switch_device = np.array([dev_branch.index(k) for k in self.switch_branch], np.int64)
+        self.normal_switch_closed = np.array([not feeder.branches[k].normally_open for k in self.switch_branch], bool)
+        # components -> sections
+        self.comp_is_service = comps.branch < 0
+        sec = labels[comps.bus]
+        self.comp_section = np.where(self.comp_is_service, -1, sec).astype(np.int64)
+        self.comp_switch = np.full(comps.n, -1, np.int64)
+        sw_of_branch = {int(k): s for s, k in enumerate(self.switch_branch)}
+        for c in range(comps.n):
+            if comps.branch[c] in sw_of_branch:
+                self.comp_switch[c] = sw_of_branch[int(comps.branch[c])]
+        # loads
+        self.load_bus = np.array([feeder.bus_index[ld.bus] for ld in feeder.loads], np.int64)
+        self.load_kw = np.array([ld.kw for ld in feeder.loads], float)
+        self.load_critical = np.array([ld.critical for ld in feeder.loads], bool)
+        svc = {int(comps.bus[c]): c for c in np.flatnonzero(self.comp_is_service)}
+        self.load_service_comp = np.array([svc.get(int(b), -1) for b in self.load_bus], np.int64)
+        self.section_load_kw = np.bincount(labels[self.load_bus], weights=self.load_kw, minlength=self.n_sections)
+        # adjacency of sections through devices: list of (device, other section) per section
+        self._sec_adj: list[list[tuple[int, int]]] = [[] for _ in range(self.n_sections)]
+        for d, (a, b) in enumerate(self.device_sections):
+            self._sec_adj[a].append((d, int(b)))
+            self._sec_adj[b].append((d, int(a)))
+        self._reach_cache: dict[bytes, tuple[np.ndarray, np.ndarray, list[int]]] = {}
+
+    # ----------------------------------------------------------------- reachability
+    def _device_closed(self, switch_closed: np.ndarray) -> np.ndarray:
+        closed = np.ones(len(self.device_branch), bool)
+        closed[self.switch_device] = switch_closed
+        return closed
+
+    def reach(self, switch_closed: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[int]]:
+        """Sections reached from the source through closed devices.
+
+        Returns ``(reached, parent_device, order)``: a bool per section, the device through which
+        each reached section is fed (-1 for the source section and unreached ones) and the BFS order.
+        """
+        key = np.asarray(switch_closed, bool).tobytes()
+        hit = self._reach_cache.get(key)
+        if hit is not None:
+            return hit
+        closed = self._device_closed(np.asarray(switch_closed, bool))
+        reached = np.zeros(self.n_sections, bool)
+        parent = np.full(self.n_sections, -1, np.int64)
+        order = [self.source_section]
+        reached[self.source_section] = True
+        queue = deque(order)
+        while queue:
+            s = queue.popleft()
+            for d, t in self._sec_adj[s]:
+                if closed[d] and not reached[t]:
+                    reached[t] = True
+                    parent[t] = d
+                    order.append(t)
+                    queue.append(t)
+        out = (reached, parent, order)
+        if len(self._reach_cache) < 4096:
+            self._reach_cache[key] = out
+        return out
+
+    def _parent_section(self, s: int, parent: np.ndarray) -> int:
+        d = parent[s]
+        a, b = self.device_sections[d]
+        return int(a if b == s else b)
+
+    def energized_sections(self, faulted_sections: Iterable[int], switch_closed: np.ndarray) -> np.ndarray:
+        """Energized flag per section given the faulted sections (step 3 of the module docstring)."""
+        reached, parent, order = self.reach(switch_closed)
+        tripped_below: set[int] = set()  # sections whose feeding protective device tripped
+        dead_all = False
+        for s in set(int(x) for x in faulted_sections):
+            if not reached[s]:
+                continue
+            cur = s
+            while True:
+                d = parent[cur]
+                if d < 0:  # fault in the source section: the whole feeder is out
+                    dead_all = True
+                    break
+                if self.device_protective[d]:
+                    tripped_below.add(cur)
+                    break
+                cur = self._parent_section(cur, parent)
+            if dead_all:
+                break
+        if dead_all:
+            return np.zeros(self.n_sections, bool)
+        energ = reached.copy()
+        if tripped_below:
+            for s in order:  # BFS order: parents come before children
+                if s in tripped_below:
+                    energ[s] = False
+                elif parent[s] >= 0 and not energ[self._parent_section(s, parent)]:
+                    energ[s] = False
+        return energ
+
+    def faulted_sections(self, damaged: np.ndarray) -> np.ndarray:
+        sec = self.comp_section[np.asarray(damaged, bool) & ~self.comp_is_service]
+        return np.unique(sec)
+
+    def state(self, damaged: np.ndarray, switch_closed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(bus_energized, load_served)`` masks for a damage mask over components."""
+        damaged = np.asarray(damaged, bool)
+        sec_on = self.energized_sections(self.faulted_sections(damaged), switch_closed)
+        bus_on = sec_on[self.bus_section]
+        served = bus_on[self.load_bus].copy()
+        has_svc = self.load_service_comp >= 0
+        served[has_svc] &= ~damaged[self.load_service_comp[has_svc]]
+        return bus_on, served
+
+    def served_kw(self, damaged: np.ndarray, switch_closed: np.ndarray) -> float:
+        return float(self.load_kw[self.state(damaged, switch_closed)[1]].sum())
+
+    # ----------------------------------------------------------------- switching
+    def closing_keeps_radial(self, switch_closed: np.ndarray, s: int) -> bool:
+        """Whether closing switch ``s`` keeps every closed-device path a tree (no loop)."""
+        closed = self._device_closed(np.asarray(switch_closed, bool))
+        a, b = self.device_sections[self.switch_device[s]]
+        seen = {int(a)}
+        queue = deque([int(a)])
+        while queue:
+            x = queue.popleft()
+            for d, t in self._sec_adj[x]:
+                if closed[d] and t not in seen:
+                    if t == b:
+                        return False
+                    seen.add(t)
+                    queue.append(t)
+        return True
+
+    def is_radial(self, switch_closed: np.ndarray) -> bool:
+        """Whether the closed-device section graph is a forest."""
+        closed = self._device_closed(np.asarray(switch_closed, bool))
+        e = self.device_sections[closed]
+        n = self.n_sections
+        if len(e) == 0:
+            return True
+        adj = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+        n_comp = connected_components(adj, directed=False)[0]
+        return len(e) == n - n_comp
+
+    def switch_states_array(self, states: Mapping[str, bool] | np.ndarray | None) -> np.ndarray:
+        if states is None:
+            return self.normal_switch_closed.copy()
+        if isinstance(states, Mapping):
+            out = self.normal_switch_closed.copy()
+            for name, closed in states.items():
+                if name not in self.switch_names:
+                    raise KeyError(f"unknown switch {name!r}; switches are {', '.join(self.switch_names)}")
+                out[self.switch_names.index(name)] = bool(closed)
+            return out
+        arr = np.asarray(states, bool)
+        if arr.shape != self.normal_switch_closed.shape:
+            raise ValueError(f"switch state array has shape {arr.shape}, expected {self.normal_switch_closed.shape}")
+        return arr
+
+    def damage_mask(self, damaged) -> np.ndarray:
+        n = self.feeder.components.n
+        if damaged is None:
+            return np.zeros(n, bool)
+        arr = np.asarray(list(damaged) if not isinstance(damaged, np.ndarray) else damaged)
+        if arr.dtype == bool:
+            if arr.shape != (n,):
+                raise ValueError(f"damage mask has shape {arr.shape}, expected ({n},)")
+            return arr
+        mask = np.zeros(n, bool)
+        names = {nm: i for i, nm in enumerate(self.feeder.components.names)}
+        for item in arr.tolist():
+            if isinstance(item, str):
+                if item not in names:
+                    raise KeyError(f"unknown component {item!r}")
+                mask[names[item]] = True
+            else:
+                mask[int(item)] = True
+        return mask
+
+
+def energized(feeder, damaged=None, switch_states=None) -> EnergizedState:
+    """Energized buses and served load of ``feeder``.
+
+    Args:
+        feeder: a :class:`~marl_restore.grid.feeder.Feeder`.
+        damaged: damaged components as a bool mask, indices or names (default: none).
+        switch_states: switch name -> closed, or a bool array in switch order (default: normal).
+    """
+    topo = feeder.topology
+    dmg = topo.damage_mask(damaged)
+    sw = topo.switch_states_array(switch_states)
+    bus_on, served = topo.state(dmg, sw)
+    names = frozenset(b.name for b, on in zip(feeder.buses, bus_on) if on)
+    return EnergizedState(names, bus_on, float(topo.load_kw[served].sum()), served)

@@ -1,0 +1,1 @@
+"""Hazard surrogates and seeded storm scenarios."""
