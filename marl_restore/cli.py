@@ -1,0 +1,130 @@
+"""The ``marl-restore`` command line.
+
+Subcommands import their heavy dependencies when they run, so ``marl-restore --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Post-storm distribution restoration with multi-agent RL.")
+console = Console()
+err_console = Console(stderr=True)
+
+
+def fail(message: str, code: int = 2) -> None:
+    err_console.print(f"[bold red]error:[/] {message}")
+    raise typer.Exit(code)
+
+
+def _feeder(name: str):
+    from .grid import FeederFormatError, load_feeder
+
+    try:
+        return load_feeder(name)
+    except (FileNotFoundError, FeederFormatError) as exc:
+        fail(str(exc))
+
+
+@app.command()
+def feeders() -> None:
+    """List the built-in feeders with their sizes."""
+    from .grid import builtin_feeders, load_feeder
+
+    t = Table(title="Built-in feeders")
+    cols = ("name", "buses", "branches", "loads", "total_load_kw", "customers", "critical_loads", "components",
+            "switches", "depots", "road_nodes", "road_segments")
+    for c in cols:
+        t.add_column(c, justify="left" if c == "name" else "right")
+    for name in builtin_feeders():
+        s = load_feeder(name).summary()
+        t.add_row(*(str(s[c]) for c in cols))
+    console.print(t)
+
+
+@app.command()
+def scenario(
+    feeder: str = typer.Option("ieee123", help="built-in feeder name or a feeder folder"),
+    family: str = typer.Option("hurricane", help="hurricane | flood | combined | shifted"),
+    seed: int = typer.Option(0, min=0, help="scenario seed (see the seed splits in the README)"),
+    plot: Optional[Path] = typer.Option(None, help="write a map of the scenario to this PNG file"),
+) -> None:
+    """Sample one scenario and print its summary: damage by class, tickets per hour, roads, critical loads."""
+    import numpy as np
+
+    from .grid import CLASS_NAMES, energized
+    from .hazards import FAMILIES, sample_scenario
+
+    if family not in FAMILIES:
+        fail(f"unknown family {family!r}; choose one of {', '.join(FAMILIES)}")
+    fd = _feeder(feeder)
+    sc = sample_scenario(fd, family, seed)
+    hz = sc.hazard
+    head = f"[bold]{fd.name}[/] · {family} · seed {seed} · fingerprint {sc.fingerprint()}"
+    console.print(head)
+    if hz.track is not None:
+        console.print(f"  hurricane Cat {hz.category}: dp {hz.dp_hpa:.0f} hPa, R_m {hz.rm_km:.0f} km, B {hz.b:.2f}, "
+                      f"heading {hz.track.heading_deg:.0f} deg, {hz.track.speed_mps:.1f} m/s; "
+                      f"peak gust on assets {sc.gust_mps.max():.1f} m/s")
+    if hz.flood is not None:
+        console.print(f"  flood: channel peak {hz.flood.peak_depth_m:.2f} m, GP sigma {hz.flood_sigma_m:.2f} m, "
+                      f"l {hz.flood_ell_km:.1f} km; max depth on assets {sc.depth_m.max():.2f} m")
+    console.print(f"  copula l {hz.copula_ell_km:.2f} km; rho_0 {sc.rho.rho0:.2f}; local clock at t=0 {sc.clock_h0:.1f} h")
+
+    comps = fd.components
+    t = Table(title="Damage by class")
+    for c in ("class", "components", "damaged", "known at t=0", "mean p_damage", "repair estimate (h)"):
+        t.add_column(c, justify="right")
+    known0 = np.zeros(comps.n, bool)
+    known0[sc.initial_known] = True
+    for k, name in enumerate(CLASS_NAMES):
+        sel = comps.cls == k
+        if not sel.any():
+            continue
+        t.add_row(name, str(int(sel.sum())), str(int((sc.damaged & sel).sum())), str(int((known0 & sel).sum())),
+                  f"{sc.p_damage[sel].mean():.3f}", f"{sc.repair_estimate_h[k]:.1f}")
+    t.add_row("total", str(comps.n), str(sc.n_damaged), str(int(known0.sum())), f"{sc.p_damage.mean():.3f}", "")
+    console.print(t)
+
+    times = np.array([tt for tt, _ in sc.tickets()])
+    tk = Table(title="Tickets confirmed per 6 h (after t=0)")
+    edges = np.arange(0, 54, 6)
+    counts = np.histogram(times, bins=np.r_[edges, np.inf])[0] if len(times) else np.zeros(len(edges), int)
+    for lo in edges[:-1]:
+        tk.add_column(f"{lo:.0f}-{lo + 6:.0f}h", justify="right")
+    tk.add_column(">48h", justify="right")
+    tk.add_row(*(str(int(c)) for c in counts))
+    console.print(tk)
+    if len(times):
+        console.print(f"  tickets: {len(times)}, per hour over the first 48 h: {np.sum(times < 48) / 48:.2f}; "
+                      f"95% of damage known by {np.quantile(np.r_[np.zeros(len(sc.initial_known)), times], 0.95):.1f} h")
+    n_closed = int(sc.road_closed.sum())
+    reopen = sc.road_reopen_h[sc.road_closed]
+    console.print(f"  closed roads: {n_closed} of {fd.roads.n_edges} segments"
+                  + (f", median reopening {np.median(reopen):.1f} h" if n_closed else ""))
+    e = energized(fd, sc.damaged)
+    crit_out = [ld.name for ld, on in zip(fd.loads, e.served_mask) if ld.critical and not on]
+    console.print(f"  served at t=0: {e.served_kw:.0f} of {fd.total_load_kw:.0f} kW; critical loads out: "
+                  f"{len(crit_out)} of {len(fd.critical_loads)}" + (f" ({', '.join(crit_out)})" if crit_out else ""))
+    if plot is not None:
+        from .hazards.plot import plot_scenario
+
+        console.print(f"  map written to {plot_scenario(fd, sc, plot)}")
+
+
+def main() -> None:  # console-script entry point
+    try:
+        app()
+    except KeyboardInterrupt:
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

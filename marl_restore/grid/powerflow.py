@@ -1,0 +1,363 @@
+"""Vectorised LinDistFlow on the balanced positive-sequence equivalent of a feeder.
+
+LinDistFlow (Baran & Wu 1989, linearised) on a radial network, per unit on
+``S_BASE_KVA`` (1000 kVA) with the branch impedances of :mod:`.feeder`:
+
+* branch flows are the sums of the downstream injections (losses neglected):
+  ``P_b = sum_{j below b} (p_load_j)``, ``Q_b = sum_{j below b} (q_load_j - q_cap_j)``;
+* squared voltages follow ``W_j = t_b^2 * (W_i - 2 (r_b P_b + x_b Q_b))`` for branch ``b`` from
+  ``i`` (source side) to ``j``, with ``t_b`` the regulator tap (1 for lines, switches, transformers);
+* loads are constant PQ, capacitors constant Q (their kvar at 1 pu).
+
+Each call builds (or takes from a cache keyed by the energized-bus and switch-state bytes)
+the spanning tree of the energized closed network: BFS order from the source, the feeding
+branch of every bus and its orientation (a branch is walked ``to -> from`` when it is fed
+through a tie switch), the path matrix ``M`` (``M[j, b] = 1`` when branch ``b`` lies on the
+path from the source to bus ``j``) and the cumulative tap products. The numeric part is then
+two mat-vecs: ``P = M.T @ p``, and with ``U = W / T`` (``T`` = product of ``t^2`` from the
+source) ``U = W_0 - 2 M @ ((r P + x Q) / T_parent)``.
+
+Compared with the full AC power flow of :mod:`.ac` (pandapower) on the same equivalent,
+LinDistFlow overestimates voltages slightly (it drops the loss terms): the worst difference
+measured over the configurations of ``tests/grid/test_powerflow.py`` is below 0.0025 pu.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order
+
+from .feeder import S_BASE_KVA
+
+__all__ = ["PowerFlowLimits", "LinDistFlowResult", "lindistflow", "within_limits", "NonRadialError"]
+
+
+class NonRadialError(ValueError):
+    """The energized closed network contains a loop (LinDistFlow needs a radial network)."""
+
+
+@dataclass(frozen=True)
+class PowerFlowLimits:
+    """Operating limits checked on a power-flow result.
+
+    Voltages of the intact feeders with the published regulator taps (LinDistFlow / AC):
+
+    * ieee13: minimum 1.0000 / 0.9977 pu (bus 650 ahead of the regulator at the source
+      voltage; 652 is the lowest load bus, LinDistFlow 1.0012), maximum 1.0603 pu at the
+      regulator output RG60 (mean tap 1.0604 on a 1.0 pu source; no load there);
+    * ieee123: minimum 1.0000 pu (source 150; the lowest load bus is 66 at 1.0021 / 1.0012),
+      maximum 1.0437 pu at the regulator output 150r.
+
+    ``v_min_pu`` is therefore ANSI C84.1 Range A (0.95); the Range A and Range B maxima (1.05,
+    1.058) both reject the published IEEE 13 regulator setting at RG60, so ``v_max_pu``
+    defaults to 1.07. Pass ``PowerFlowLimits(0.917, 1.058)`` for the Range B check.
+    """
+
+    v_min_pu: float = 0.95
+    """Lowest admissible voltage on an energized bus, pu (ANSI C84.1 Range A service minimum)."""
+    v_max_pu: float = 1.07
+    """Highest admissible voltage on an energized bus, pu. Range A allows 1.05 at the service
+    entrance; the regulator output buses of the published IEEE 13 setting sit at 1.0604 pu
+    (the mean of the published taps 1.0625/1.05/1.06875 on a 1.0 pu source), so the default
+    is 1.07 to keep the intact feeders feasible."""
+    max_loading: float = 1.5
+    """Highest admissible branch loading, as a fraction of ``Branch.rating_kva``. The feeder
+    ratings use the 400 A line ampacity (OpenDSS ``normamps``); 1.5 is the OpenDSS emergency
+    rating (``emergamps`` = 600 A). The intact trunks carry 1.36 (ieee13) and 1.33 (ieee123)
+    of the 400 A rating, so 1.0 would make the intact feeders infeasible."""
+    source_v_pu: float = 1.0
+    """Voltage magnitude held at the source bus, pu."""
+
+    def validate(self) -> "PowerFlowLimits":
+        """Raise ValueError naming the first bad field; return self when all are valid."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"PowerFlowLimits.{f.name} = {v!r} must be a positive finite number")
+        if self.v_min_pu >= self.v_max_pu:
+            raise ValueError(f"PowerFlowLimits.v_min_pu = {self.v_min_pu} must be below v_max_pu = {self.v_max_pu}")
+        if not 0.5 <= self.source_v_pu <= 1.5:
+            raise ValueError(f"PowerFlowLimits.source_v_pu = {self.source_v_pu} must lie in [0.5, 1.5]")
+        return self
+
+
+DEFAULT_LIMITS = PowerFlowLimits()
+
+
+@dataclass(frozen=True, eq=False)
+class LinDistFlowResult:
+    """LinDistFlow solution.
+
+    Attributes:
+        v_pu: voltage magnitude per bus (feeder bus order), nan on de-energized buses.
+        p_kw: active flow per branch in the direction of supply (source side toward the
+            load), kW; 0 on unused branches (open, de-energized).
+        q_kvar: reactive flow per branch, same direction, kvar.
+        loading: ``|S| / rating_kva`` per branch (0 for unused ones and infinite ratings).
+        direction: +1 when the branch is fed from its ``from_bus``, -1 when fed from its
+            ``to_bus`` (through a tie), 0 when unused.
+        bus_energized: energized flag per bus.
+        load_served: served flag per load (feeder load order).
+        feeder: the feeder (for names in :meth:`violations`).
+    """
+
+    v_pu: np.ndarray
+    p_kw: np.ndarray
+    q_kvar: np.ndarray
+    loading: np.ndarray
+    direction: np.ndarray
+    bus_energized: np.ndarray
+    load_served: np.ndarray
+    feeder: object = field(repr=False)
+    source_v_pu: float = 1.0
+
+    @property
+    def served_kw(self) -> float:
+        return float(sum(ld.kw for ld, s in zip(self.feeder.loads, self.load_served) if s))
+
+    @property
+    def v_min(self) -> float:
+        v = self.v_pu[self.bus_energized]
+        return float(v.min()) if len(v) else math.nan
+
+    @property
+    def v_max(self) -> float:
+        v = self.v_pu[self.bus_energized]
+        return float(v.max()) if len(v) else math.nan
+
+    def feasible(self, limits: PowerFlowLimits | None = None) -> bool:
+        lim = DEFAULT_LIMITS if limits is None else limits
+        v = self.v_pu[self.bus_energized]
+        return bool(np.all(v >= lim.v_min_pu) and np.all(v <= lim.v_max_pu)
+                    and np.all(self.loading <= lim.max_loading))
+
+    def violations(self, limits: PowerFlowLimits | None = None) -> list[str]:
+        """Human-readable violations, worst first within each kind (buses, then branches)."""
+        lim = DEFAULT_LIMITS if limits is None else limits
+        f = self.feeder
+        out: list[str] = []
+        on = self.bus_energized
+        v = np.where(on, self.v_pu, 1.0)
+        for i in np.argsort(v):
+            if v[i] >= lim.v_min_pu:
+                break
+            out.append(f"bus {f.buses[i].name}: V = {v[i]:.4f} pu < v_min_pu {lim.v_min_pu}")
+        for i in np.argsort(-v):
+            if v[i] <= lim.v_max_pu:
+                break
+            out.append(f"bus {f.buses[i].name}: V = {v[i]:.4f} pu > v_max_pu {lim.v_max_pu}")
+        for k in np.argsort(-self.loading):
+            if self.loading[k] <= lim.max_loading:
+                break
+            br = f.branches[k]
+            s = math.hypot(self.p_kw[k], self.q_kvar[k])
+            out.append(f"branch {br.name} ({br.from_bus}-{br.to_bus}): loading {self.loading[k]:.3f} "
+                       f"({s:.0f} of {br.rating_kva:.0f} kVA) > max_loading {lim.max_loading}")
+        return out
+
+
+# ===================================================================== per-feeder data
+
+class _FeederData:
+    """Topology-independent arrays of one feeder and the spanning-tree cache."""
+
+    def __init__(self, feeder):
+        self.nb, self.nl = feeder.n_buses, feeder.n_branches
+        self.ends = feeder.branch_ends
+        self.r = np.array([b.r_pu for b in feeder.branches], float)
+        self.x = np.array([b.x_pu for b in feeder.branches], float)
+        self.t2 = np.array([b.tap_pu ** 2 for b in feeder.branches], float)
+        rating = np.array([b.rating_kva for b in feeder.branches], float)
+        self.inv_rating = np.where(np.isfinite(rating) & (rating > 0), 1.0 / rating, 0.0)
+        self.is_switch = np.array([b.kind == "switch" for b in feeder.branches], bool)
+        self.switch_branch = np.flatnonzero(self.is_switch)
+        self.source = feeder.bus_index[feeder.source_bus]
+        self.load_bus = np.array([feeder.bus_index[ld.bus] for ld in feeder.loads], np.int64)
+        self.load_p = np.array([ld.kw for ld in feeder.loads], float) / S_BASE_KVA
+        self.load_q = np.array([ld.kvar for ld in feeder.loads], float) / S_BASE_KVA
+        self.cap_q = feeder.bus_cap_kvar / S_BASE_KVA
+        self.no_damage = np.zeros(feeder.components.n, bool)
+        self.trees: dict[bytes, _Tree] = {}
+        self.states: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+
+@dataclass
+class _Tree:
+    on: np.ndarray          # energized bus mask
+    used: np.ndarray        # branch indices in the tree (one per non-source energized bus)
+    child: np.ndarray       # bus fed by each used branch
+    parent: np.ndarray      # bus feeding each used branch
+    direction: np.ndarray   # (n_branches,) +1/-1/0
+    M: np.ndarray           # (n_on, n_used) path matrix over energized buses
+    on_idx: np.ndarray      # indices of energized buses (rows of M)
+    load_row: np.ndarray    # row of M for each load (-1 when its bus is de-energized)
+    T: np.ndarray           # cumulative t^2 product per energized bus
+    T_par: np.ndarray       # cumulative t^2 product at the parent of each used branch
+    r: np.ndarray
+    x: np.ndarray
+
+
+_DATA: "weakref.WeakKeyDictionary[object, _FeederData]" = weakref.WeakKeyDictionary()
+_CACHE_MAX = 4096
+
+
+def _data(feeder) -> _FeederData:
+    d = _DATA.get(feeder)
+    if d is None:
+        d = _DATA[feeder] = _FeederData(feeder)
+    return d
+
+
+def _build_tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarray) -> _Tree:
+    closed = np.ones(d.nl, bool)
+    closed[d.switch_branch] = switch_closed
+    ends = d.ends
+    live = closed & on[ends[:, 0]] & on[ends[:, 1]]
+    ids = np.flatnonzero(live)
+    n_on = int(on.sum())
+    if len(ids) != n_on - 1:
+        # not a tree: a loop (too many branches) or an energized bus that is not connected
+        names = [feeder.branches[k].name for k in ids if feeder.branches[k].kind == "switch"]
+        raise NonRadialError(
+            f"the energized closed network of {feeder.name} has {n_on} buses and {len(ids)} branches; "
+            f"it must be a tree (closed switches on it: {', '.join(names) or 'none'})")
+    a, b = ends[ids, 0], ends[ids, 1]
+    adj = sp.csr_matrix((np.concatenate([ids, ids]) + 1, (np.concatenate([a, b]), np.concatenate([b, a]))),
+                        shape=(d.nb, d.nb))
+    order, pred = breadth_first_order(adj, d.source, directed=False, return_predecessors=True)
+    if len(order) != n_on:
+        raise NonRadialError(f"{n_on - len(order)} energized bus(es) of {feeder.name} are not connected to the source")
+    kids = order[1:]
+    par = pred[kids]
+    used = np.asarray(adj[par, kids]).ravel().astype(np.int64) - 1
+    direction = np.zeros(d.nl, np.int64)
+    direction[used] = np.where(ends[used, 0] == par, 1, -1)
+    # rows of M: energized buses in BFS order; columns: used branches in the order of their child
+    row_of = np.full(d.nb, -1, np.int64)
+    row_of[order] = np.arange(n_on)
+    M = np.zeros((n_on, n_on - 1))
+    col_of_child = np.full(d.nb, -1, np.int64)
+    col_of_child[kids] = np.arange(n_on - 1)
+    T = np.ones(n_on)
+    # BFS order: the parent's row is complete when the child is visited (done once per tree)
+    for c, (j, i) in enumerate(zip(kids, par)):
+        rj, ri = row_of[j], row_of[i]
+        M[rj] = M[ri]
+        M[rj, c] = 1.0
+        T[rj] = T[ri] * d.t2[used[c]]
+    T_par = T[row_of[par]]
+    load_row = row_of[d.load_bus]
+    return _Tree(on.copy(), used, kids, par, direction, M, order, load_row, T, T_par, d.r[used], d.x[used])
+
+
+def _tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarray) -> _Tree:
+    key = on.tobytes() + b"|" + switch_closed.tobytes()
+    t = d.trees.get(key)
+    if t is None:
+        t = _build_tree(feeder, d, on, switch_closed)
+        if len(d.trees) >= _CACHE_MAX:
+            d.trees.pop(next(iter(d.trees)))
+        d.trees[key] = t
+    return t
+
+
+def _switch_array(feeder, switch_closed) -> np.ndarray:
+    return feeder.topology.switch_states_array(switch_closed)
+
+
+def resolve_state(feeder, switch_closed=None, load_served=None, bus_energized=None, damaged=None):
+    """``(switch_closed, bus_energized, load_served)`` arrays from the optional arguments.
+
+    Energized buses come from ``feeder.topology.state(damaged, switch_closed)`` unless given;
+    loads default to all loads on energized buses and are always masked by them.
+    """
+    d = _data(feeder)
+    sw = _switch_array(feeder, switch_closed)
+    if bus_energized is None:
+        if damaged is None:
+            key = sw.tobytes()
+            hit = d.states.get(key)
+            if hit is None:
+                hit = feeder.topology.state(d.no_damage, sw)
+                if len(d.states) < _CACHE_MAX:
+                    d.states[key] = hit
+            on, served0 = hit
+        else:
+            on, served0 = feeder.topology.state(feeder.topology.damage_mask(damaged), sw)
+    else:
+        on = np.asarray(bus_energized, bool)
+        if on.shape != (d.nb,):
+            raise ValueError(f"bus_energized has shape {on.shape}, expected ({d.nb},)")
+        served0 = on[d.load_bus]
+    if load_served is None:
+        served = served0
+    else:
+        served = np.asarray(load_served, bool)
+        if served.shape != (len(d.load_bus),):
+            raise ValueError(f"load_served has shape {served.shape}, expected ({len(d.load_bus)},)")
+        served = served & on[d.load_bus]
+    return sw, on, served
+
+
+def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowLimits | None = None, *,
+                bus_energized=None, damaged=None, load_scale: float = 1.0) -> LinDistFlowResult:
+    """LinDistFlow of ``feeder`` in one radial configuration.
+
+    Args:
+        feeder: a :class:`~marl_restore.grid.feeder.Feeder`.
+        switch_closed: bool per switch in ``feeder.topology.switch_names`` order, or a mapping
+            name -> closed (default: the normal state).
+        load_served: bool per feeder load (default: every load on an energized bus); loads on
+            de-energized buses are never served.
+        limits: only ``source_v_pu`` is used here (checks happen in ``feasible``/``violations``).
+        bus_energized: energized flag per bus; default ``feeder.topology.state(damaged, switch_closed)``.
+        damaged: damaged components (mask, indices or names) for the topology, default none.
+        load_scale: multiplier on every load's kW and kvar (capacitors unchanged).
+
+    Raises:
+        NonRadialError: the energized closed network is not a tree.
+    """
+    d = _data(feeder)
+    sw, on, served = resolve_state(feeder, switch_closed, load_served, bus_energized, damaged)
+    v0 = DEFAULT_LIMITS.source_v_pu if limits is None else limits.source_v_pu
+    nb, nl = d.nb, d.nl
+    if not on[d.source]:
+        zb = np.zeros(nl)
+        return LinDistFlowResult(np.full(nb, np.nan), zb, zb.copy(), zb.copy(), np.zeros(nl, np.int64),
+                                 on.copy(), served.copy(), feeder, v0)
+    t = _tree(feeder, d, on, sw)
+    n_on = len(t.on_idx)
+    # injections per energized bus (rows of M): loads minus capacitor kvar
+    p = np.zeros(n_on)
+    q = -d.cap_q[t.on_idx]
+    rows = t.load_row[served]
+    np.add.at(p, rows, d.load_p[served] * load_scale)
+    np.add.at(q, rows, d.load_q[served] * load_scale)
+    Pb = p @ t.M            # (n_used,) downstream sums
+    Qb = q @ t.M
+    drop = (t.r * Pb + t.x * Qb) / t.T_par
+    U = v0 * v0 - 2.0 * (t.M @ drop)
+    W = U * t.T
+    v = np.full(nb, np.nan)
+    v[t.on_idx] = np.sqrt(np.maximum(W, 0.0))
+    pk = np.zeros(nl)
+    qk = np.zeros(nl)
+    pk[t.used] = Pb * S_BASE_KVA
+    qk[t.used] = Qb * S_BASE_KVA
+    loading = np.hypot(pk, qk) * d.inv_rating
+    return LinDistFlowResult(v, pk, qk, loading, t.direction, on, served, feeder, v0)
+
+
+def within_limits(feeder, switch_closed=None, load_served=None, limits: PowerFlowLimits | None = None,
+                  **kwargs) -> bool:
+    """Whether the LinDistFlow solution satisfies ``limits`` (False for a non-radial network)."""
+    try:
+        res = lindistflow(feeder, switch_closed, load_served, limits, **kwargs)
+    except NonRadialError:
+        return False
+    return res.feasible(limits)
