@@ -80,8 +80,9 @@ def scenario(
 
     comps = fd.components
     t = Table(title="Damage by class")
-    for c in ("class", "components", "damaged", "known at t=0", "mean p_damage", "repair estimate (h)"):
-        t.add_column(c, justify="right")
+    t.add_column("class", no_wrap=True)
+    for c in ("n", "damaged", "known@0", "mean p", "est. repair h"):
+        t.add_column(c, justify="right", no_wrap=True)
     known0 = np.zeros(comps.n, bool)
     known0[sc.initial_known] = True
     for k, name in enumerate(CLASS_NAMES):

@@ -205,6 +205,9 @@ def run_ac(feeder, switch_closed=None, load_served=None, *, bus_energized=None, 
     v[:] = net.res_bus.vm_pu.to_numpy()[meta["bus"]]
     v[~on] = np.nan
     ends = feeder.branch_ends
+    from .powerflow import _data, _tree
+
+    direction = _tree(feeder, _data(feeder), on, sw).direction
     # Switch flows are not reported by pandapower for bus-bus switches; recover them from the
     # tree: flow into a switch = flow out of the switch's downstream side.
     flows = {}
@@ -221,7 +224,7 @@ def run_ac(feeder, switch_closed=None, load_served=None, *, bus_energized=None, 
     for k, (pf, qf, pt, qt) in flows.items():
         if not (on[ends[k, 0]] and on[ends[k, 1]]) or not np.isfinite(pf):
             continue
-        if pf >= -pt:      # fed from the from-bus (pf > 0 and pt < 0 for a downstream flow)
+        if direction[k] >= 0:      # fed from the from-bus (as walked by the supply tree)
             pk[k], qk[k] = pf * 1000.0, qf * 1000.0
         else:
             pk[k], qk[k] = pt * 1000.0, qt * 1000.0

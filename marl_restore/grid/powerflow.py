@@ -6,7 +6,9 @@ LinDistFlow (Baran & Wu 1989, linearised) on a radial network, per unit on
 * branch flows are the sums of the downstream injections (losses neglected):
   ``P_b = sum_{j below b} (p_load_j)``, ``Q_b = sum_{j below b} (q_load_j - q_cap_j)``;
 * squared voltages follow ``W_j = t_b^2 * (W_i - 2 (r_b P_b + x_b Q_b))`` for branch ``b`` from
-  ``i`` (source side) to ``j``, with ``t_b`` the regulator tap (1 for lines, switches, transformers);
+  ``i`` (source side) to ``j``, with ``t_b`` the regulator tap (1 for lines, switches, transformers).
+  A regulator fed backwards (from its ``to_bus``, through a tie) gives ``W_from = W_to / t^2 -
+  2 (r P + x Q)``: a fixed tap bucks in reverse;
 * loads are constant PQ, capacitors constant Q (their kvar at 1 pu).
 
 Each call builds (or takes from a cache keyed by the energized-bus and switch-state bytes)
@@ -15,11 +17,14 @@ branch of every bus and its orientation (a branch is walked ``to -> from`` when 
 through a tie switch), the path matrix ``M`` (``M[j, b] = 1`` when branch ``b`` lies on the
 path from the source to bus ``j``) and the cumulative tap products. The numeric part is then
 two mat-vecs: ``P = M.T @ p``, and with ``U = W / T`` (``T`` = product of ``t^2`` from the
-source) ``U = W_0 - 2 M @ ((r P + x Q) / T_parent)``.
+source) ``U = W_0 - 2 M @ ((r P + x Q) * coef)`` with a per-branch coefficient that folds in the taps.
 
-Compared with the full AC power flow of :mod:`.ac` (pandapower) on the same equivalent,
-LinDistFlow overestimates voltages slightly (it drops the loss terms): the worst difference
-measured over the configurations of ``tests/grid/test_powerflow.py`` is below 0.0025 pu.
+Compared with the full AC power flow of :mod:`.ac` (pandapower 3.5) on the same equivalent,
+LinDistFlow overestimates voltages (it drops the loss terms, about 3 % of the head flow):
+max |dV| is 0.0035 pu on intact ieee13, 0.0012 pu on intact ieee123, at most 0.004 pu on the
+switched/damaged cases of ``tests/grid/test_powerflow.py`` except the long backfeed of ieee123
+(Sw2 open, Sw7 closed, reg4 walked backwards), 0.0129 pu; 0.0077 pu with ieee13 loads x1.3.
+Flows on the main branches are within 5 % (losses).
 """
 
 from __future__ import annotations
@@ -197,7 +202,7 @@ class _Tree:
     on_idx: np.ndarray      # indices of energized buses (rows of M)
     load_row: np.ndarray    # row of M for each load (-1 when its bus is de-energized)
     T: np.ndarray           # cumulative t^2 product per energized bus
-    T_par: np.ndarray       # cumulative t^2 product at the parent of each used branch
+    coef: np.ndarray        # drop coefficient c / (a T_parent) of each used branch
     r: np.ndarray
     x: np.ndarray
 
@@ -243,16 +248,25 @@ def _build_tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarra
     M = np.zeros((n_on, n_on - 1))
     col_of_child = np.full(d.nb, -1, np.int64)
     col_of_child[kids] = np.arange(n_on - 1)
+    # A branch fed from its from-bus: W_to = t^2 (W_from - 2 d); fed from its to-bus (a
+    # regulator walked backwards through a tie): W_from = W_to / t^2 - 2 d, with d = r P + x Q
+    # of the flow in the fed direction. So W_child = a W_parent - 2 c d with (a, c) = (t^2, t^2)
+    # forward and (1 / t^2, 1) backward.
+    fwd = direction[used] > 0
+    t2 = d.t2[used]
+    a_mul = np.where(fwd, t2, 1.0 / t2)
+    c_mul = np.where(fwd, t2, 1.0)
     T = np.ones(n_on)
     # BFS order: the parent's row is complete when the child is visited (done once per tree)
     for c, (j, i) in enumerate(zip(kids, par)):
         rj, ri = row_of[j], row_of[i]
         M[rj] = M[ri]
         M[rj, c] = 1.0
-        T[rj] = T[ri] * d.t2[used[c]]
-    T_par = T[row_of[par]]
+        T[rj] = T[ri] * a_mul[c]
+    # with U = W / T: U_child = U_parent - 2 d c / (a T_parent)
+    coef = c_mul / (a_mul * T[row_of[par]])
     load_row = row_of[d.load_bus]
-    return _Tree(on.copy(), used, kids, par, direction, M, order, load_row, T, T_par, d.r[used], d.x[used])
+    return _Tree(on.copy(), used, kids, par, direction, M, order, load_row, T, coef, d.r[used], d.x[used])
 
 
 def _tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarray) -> _Tree:
@@ -340,7 +354,7 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     np.add.at(q, rows, d.load_q[served] * load_scale)
     Pb = p @ t.M            # (n_used,) downstream sums
     Qb = q @ t.M
-    drop = (t.r * Pb + t.x * Qb) / t.T_par
+    drop = (t.r * Pb + t.x * Qb) * t.coef
     U = v0 * v0 - 2.0 * (t.M @ drop)
     W = U * t.T
     v = np.full(nb, np.nan)

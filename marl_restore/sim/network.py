@@ -1,0 +1,175 @@
+"""Network state of an episode: damage, switch states, energization and switching rules.
+
+Physics uses the *true* damage (an undiscovered fault still trips its protection). Anything a
+crew or a policy sees uses the *known* damage only: the marginal restoration value of a repair
+and the switching rules (an operator cannot check a fault nobody has reported; closing into
+one simply trips protection again, which the stateless energization model captures).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..grid.powerflow import within_limits
+
+__all__ = ["NetworkState"]
+
+
+class NetworkState:
+    def __init__(self, feeder, limits):
+        self.feeder = feeder
+        self.topo = feeder.topology
+        self.limits = limits
+        n = feeder.components.n
+        self.damaged = np.zeros(n, bool)
+        self.known = np.zeros(n, bool)
+        self.switch_closed = self.topo.normal_switch_closed.copy()
+        self.working = np.zeros(self.topo.n_sections, np.int64)  # crews repairing in each section
+        self.version = 0
+        self._state = None
+        self._value_cache: tuple[int, np.ndarray] | None = None
+        self._switch_cache: tuple[int, np.ndarray] | None = None
+        self.total_kw = float(self.topo.load_kw.sum())
+
+    def reset(self, damaged: np.ndarray, known: np.ndarray) -> None:
+        self.damaged = np.asarray(damaged, bool).copy()
+        self.known = np.asarray(known, bool) & self.damaged
+        self.switch_closed = self.topo.normal_switch_closed.copy()
+        self.working[:] = 0
+        self._touch()
+
+    def _touch(self) -> None:
+        self.version += 1
+        self._state = None
+
+    # ------------------------------------------------------------------ true physics
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(bus_energized, load_served)`` under the true damage."""
+        if self._state is None:
+            self._state = self.topo.state(self.damaged, self.switch_closed)
+        return self._state
+
+    @property
+    def served_kw(self) -> float:
+        return float(self.topo.load_kw[self.state()[1]].sum())
+
+    def section_energized(self, sections: np.ndarray) -> np.ndarray:
+        bus_on = self.state()[0]
+        sec_on = np.zeros(self.topo.n_sections, bool)
+        sec_on[self.topo.bus_section[bus_on]] = True
+        return sec_on[sections]
+
+    def component_isolated(self) -> np.ndarray:
+        """Per component: its section is de-energized (service transformers: always isolated)."""
+        sec = self.topo.comp_section
+        out = np.ones(len(sec), bool)
+        inner = sec >= 0
+        out[inner] = ~self.section_energized(sec[inner])
+        return out
+
+    # ------------------------------------------------------------------ changes
+    def confirm(self, c: int) -> None:
+        if self.damaged[c] and not self.known[c]:
+            self.known[c] = True
+            self._touch()
+
+    def repair(self, c: int) -> None:
+        self.damaged[c] = False
+        self.known[c] = False
+        self._touch()
+
+    def set_switch(self, s: int, closed: bool) -> None:
+        self.switch_closed[s] = closed
+        self._touch()
+
+    def start_work(self, c: int) -> None:
+        sec = self.topo.comp_section[c]
+        if sec >= 0:
+            self.working[sec] += 1
+            self._touch()
+
+    def end_work(self, c: int) -> None:
+        sec = self.topo.comp_section[c]
+        if sec >= 0:
+            self.working[sec] -= 1
+            self._touch()
+
+    # ------------------------------------------------------------------ what crews see
+    def marginal_value_kw(self) -> np.ndarray:
+        """kW that repairing each known-damaged component alone would restore now (known damage)."""
+        if self._value_cache is not None and self._value_cache[0] == self.version:
+            return self._value_cache[1]
+        topo = self.topo
+        n = len(self.known)
+        out = np.zeros(n)
+        known = self.known
+        base_served = topo.state(known, self.switch_closed)[1]
+        base_kw = float(topo.load_kw[base_served].sum())
+        svc = topo.comp_is_service
+        # service transformers: their bus's load, if the bus is energized under the known damage
+        bus_on = topo.state(known, self.switch_closed)[0]
+        idx_svc = np.flatnonzero(known & svc)
+        if len(idx_svc):
+            load_of_bus = np.bincount(topo.load_bus, weights=topo.load_kw, minlength=self.feeder.n_buses)
+            buses = self.feeder.components.bus[idx_svc]
+            out[idx_svc] = np.where(bus_on[buses], load_of_bus[buses], 0.0)
+        # in-line components: only the sole known fault of a section can restore anything alone
+        inline = np.flatnonzero(known & ~svc)
+        if len(inline):
+            secs = topo.comp_section[inline]
+            uniq, counts = np.unique(secs, return_counts=True)
+            single = set(uniq[counts == 1].tolist())
+            for c in inline:
+                if topo.comp_section[c] in single:
+                    trial = known.copy()
+                    trial[c] = False
+                    out[c] = float(topo.load_kw[topo.state(trial, self.switch_closed)[1]].sum()) - base_kw
+        self._value_cache = (self.version, out)
+        return out
+
+    def blocked_kw(self) -> np.ndarray:
+        """Per component: nominal load of its section (service transformers: their bus)."""
+        topo = self.topo
+        sec = topo.comp_section
+        load_of_bus = np.bincount(topo.load_bus, weights=topo.load_kw, minlength=self.feeder.n_buses)
+        return np.where(sec >= 0, topo.section_load_kw[np.maximum(sec, 0)], load_of_bus[self.feeder.components.bus])
+
+    def switch_toggle_feasible(self) -> np.ndarray:
+        """Per switch: whether operating it (open <-> close) is allowed now.
+
+        Opening a closed switch is always allowed (it isolates). Closing an open one requires that
+        the network stays radial, that it energizes no known-damaged or worked-on section, and that
+        LinDistFlow of the resulting configuration stays within the limits. A switch known to be
+        damaged cannot be operated.
+        """
+        if self._switch_cache is not None and self._switch_cache[0] == self.version:
+            return self._switch_cache[1]
+        topo = self.topo
+        n_sw = len(self.switch_closed)
+        ok = np.zeros(n_sw, bool)
+        sw_comp = np.flatnonzero(topo.comp_switch >= 0)
+        known_damaged_sw = np.zeros(n_sw, bool)
+        known_damaged_sw[topo.comp_switch[sw_comp]] = self.known[sw_comp]
+        # sections seen as faulted by the operator: known damage plus sections being worked on
+        faulted = set(topo.faulted_sections(self.known).tolist()) | set(np.flatnonzero(self.working > 0).tolist())
+        for s in range(n_sw):
+            if known_damaged_sw[s]:
+                continue
+            if self.switch_closed[s]:
+                ok[s] = True
+                continue
+            if not topo.closing_keeps_radial(self.switch_closed, s):
+                continue
+            trial = self.switch_closed.copy()
+            trial[s] = True
+            reached, _, _ = topo.reach(trial)
+            before, _, _ = topo.reach(self.switch_closed)
+            newly = np.flatnonzero(reached & ~before)
+            if any(int(x) in faulted for x in newly):
+                continue
+            if len(newly) == 0:
+                continue  # closing would energize nothing new: not a useful operation
+            bus_on, served = topo.state(self.known, trial)
+            ok[s] = within_limits(self.feeder, trial, served, self.limits)
+        self._switch_cache = (self.version, ok)
+        return ok
