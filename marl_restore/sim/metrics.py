@@ -1,0 +1,118 @@
+"""Episode accounting: ENS integrated exactly between events, critical-load times, travel, idle.
+
+ENS between two events is ``unserved_kw * integral(load_multiplier)`` with the hourly
+piecewise-constant load profile of the scenario, so it is exact for the event-driven model.
+Critical t95 is the 95th percentile (linear interpolation, ``numpy.percentile``) over critical
+loads that were out at some point of the time from the start of their first outage to their
+first restoration; a load still out at the end counts until the end of the episode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Accrual", "EpisodeMetrics"]
+
+
+@dataclass
+class Accrual:
+    """What accrued between two decision points (the ingredients of the team reward)."""
+
+    ens_mwh: float = 0.0
+    travel_km: float = 0.0
+    idle_h: float = 0.0
+    violations: int = 0
+    crit_restored: int = 0
+    dt_h: float = 0.0
+
+    def add(self, other: "Accrual") -> None:
+        for k in ("ens_mwh", "travel_km", "idle_h", "violations", "crit_restored", "dt_h"):
+            setattr(self, k, getattr(self, k) + getattr(other, k))
+
+
+@dataclass
+class EpisodeMetrics:
+    feeder: object
+    scenario: object
+    n_crews: int
+    ens_mwh: float = 0.0
+    travel_km: float = 0.0
+    idle_h: float = 0.0
+    decisions: int = 0
+    violations: int = 0
+    reroutes: int = 0
+    switch_ops: int = 0
+    decision_times: set = field(default_factory=set)
+    runtime_ms: list = field(default_factory=list)
+    repairs: list = field(default_factory=list)
+
+    def __post_init__(self):
+        self.crew_travel_km = np.zeros(self.n_crews)
+        self.shifts = [[] for _ in range(self.n_crews)]
+        self.breaks = [[] for _ in range(self.n_crews)]
+        m = np.asarray(self.scenario.load_multiplier, float)
+        self._mult = m
+        self._cum = np.r_[0.0, np.cumsum(m)]
+        topo = self.feeder.topology
+        self._crit = np.flatnonzero(topo.load_critical)
+        self.crit_out_since = np.full(len(self._crit), np.nan)
+        self.crit_restored_at = np.full(len(self._crit), np.nan)
+        self._new_restored = 0
+        self.t_end_h = 0.0
+
+    def load_integral(self, t0: float, t1: float) -> float:
+        """Exact integral of the hourly load multiplier over [t0, t1]."""
+        def cum(t):
+            n = len(self._mult)
+            t = min(max(t, 0.0), float(n))
+            k = min(int(np.floor(t)), n - 1)
+            return self._cum[k] + (t - k) * self._mult[k]
+
+        return cum(t1) - cum(t0)
+
+    def observe_state(self, t_h: float, load_served: np.ndarray) -> None:
+        served = np.asarray(load_served, bool)[self._crit]
+        first_out = np.isnan(self.crit_out_since) & ~served
+        self.crit_out_since[first_out] = t_h
+        restored = ~np.isnan(self.crit_out_since) & np.isnan(self.crit_restored_at) & served
+        self.crit_restored_at[restored] = t_h
+        self._new_restored += int(restored.sum())
+        self.t_end_h = t_h
+
+    def pop_new_crit_restored(self) -> int:
+        n, self._new_restored = self._new_restored, 0
+        return n
+
+    def critical_times_h(self) -> np.ndarray:
+        out = ~np.isnan(self.crit_out_since)
+        end = np.where(np.isnan(self.crit_restored_at), self.t_end_h, self.crit_restored_at)
+        return (end - self.crit_out_since)[out]
+
+    @property
+    def crit_t95_min(self) -> float:
+        times = self.critical_times_h()
+        return float(np.percentile(times, 95) * 60.0) if len(times) else 0.0
+
+    @property
+    def replans(self) -> int:
+        return len(self.decision_times)
+
+    def summary(self) -> dict:
+        rt = np.asarray(self.runtime_ms, float)
+        return {
+            "ens_mwh": float(self.ens_mwh),
+            "crit_t95_min": self.crit_t95_min,
+            "travel_km": float(self.travel_km),
+            "idle_h": float(self.idle_h),
+            "decisions": self.decisions,
+            "replans": self.replans,
+            "violations": self.violations,
+            "reroutes": self.reroutes,
+            "switch_ops": self.switch_ops,
+            "repairs": len(self.repairs),
+            "hours": self.t_end_h,
+            "runtime_ms_per_decision": float(rt.mean()) if len(rt) else float("nan"),
+            "runtime_ms_per_replan": float(rt.sum() / max(self.replans, 1)) if len(rt) else float("nan"),
+        }
