@@ -239,7 +239,9 @@ def _build_tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarra
         raise NonRadialError(f"{n_on - len(order)} energized bus(es) of {feeder.name} are not connected to the source")
     kids = order[1:]
     par = pred[kids]
-    used = np.asarray(adj[par, kids]).ravel().astype(np.int64) - 1
+    vals = adj[par, kids]
+    vals = vals.toarray() if sp.issparse(vals) else np.asarray(vals)  # one child: scipy returns a sparse matrix
+    used = vals.ravel().astype(np.int64) - 1
     direction = np.zeros(d.nl, np.int64)
     direction[used] = np.where(ends[used, 0] == par, 1, -1)
     # rows of M: energized buses in BFS order; columns: used branches in the order of their child

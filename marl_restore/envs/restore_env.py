@@ -1,0 +1,208 @@
+"""PettingZoo AEC environment: each repair crew is an agent acting at event times.
+
+Agents
+    ``crew_0 .. crew_{K-1}`` (``possible_agents``). All stay in ``agents`` for the whole episode;
+    crews off shift or busy are simply not selected.
+Agent selection
+    The simulator's due crews at the current event time, in crew order; when none is left the
+    simulator advances to the next event where some crew is due.
+Observation
+    ``{"observation": Dict of fixed-shape float32 arrays, "action_mask": int8 (n_actions,)}``;
+    see :mod:`marl_restore.envs.observation`. The static graph (edge indices per edge type) is
+    ``env.graph_edges()``; ``state()`` / ``state_space`` serve a centralized critic.
+Action
+    ``Discrete(n_components + n_switches + 2)``: repair component ``c``, operate switch ``s``,
+    ``HOLD`` (keep the current plan), ``RETURN`` (drive to the home depot). The layout is fixed
+    per feeder (``env.layout``). A masked action raises ``ValueError`` unless the config says
+    ``illegal_action="hold"`` (then it is HOLD plus a violation).
+Reward
+    The team reward ``-a ENS - b travel - c idle - e viol + k crit_restored`` (weights in
+    ``EnvConfig.reward``), accrued while the simulator advances and given to every crew; the AEC
+    cumulative reward of a crew is what accrued since its last decision.
+Infos
+    ``t_h`` (the event time) and ``dt_h`` (time since that crew's last decision), plus the
+    scenario seed and family; all deterministic.
+Termination / truncation
+    All crews terminate when all load is restored and no damage is left to confirm; all are
+    truncated at the horizon.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import AECEnv
+from pettingzoo.utils import wrappers
+
+from ..grid.feeder import load_feeder
+from ..hazards.families import SPLITS
+from ..hazards.scenario import Scenario, sample_scenario
+from ..sim.simulator import Simulator
+from .config import MIXED_FAMILIES, EnvConfig
+from .observation import ObservationBuilder
+from .render import render_ansi, render_rgb
+
+__all__ = ["RestorationEnv", "env", "raw_env"]
+
+
+class RestorationEnv(AECEnv):
+    metadata = {"render_modes": ["ansi", "rgb_array", "human"], "name": "marl_restore_v0", "is_parallelizable": False,
+                "render_fps": 2}
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None):
+        super().__init__()
+        self.config = (config or EnvConfig()).validate()
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self.feeder = load_feeder(self.config.feeder)
+        self.sim = Simulator(self.feeder, self.config.sim_config())
+        self.layout = self.sim.layout
+        self.builder = ObservationBuilder(self.sim)
+        self.possible_agents = [f"crew_{k}" for k in range(self.config.n_crews)]
+        self.agent_index = {a: k for k, a in enumerate(self.possible_agents)}
+        obs_space = self.builder.observation_space(self.layout.n_actions)
+        self._obs_spaces = {a: obs_space for a in self.possible_agents}
+        self._act_spaces = {a: spaces.Discrete(self.layout.n_actions) for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, shape=(self.builder.state_size(),), dtype=np.float32)
+        self._np_random, _ = seeding.np_random(None)
+        self.agents = []
+        self.scenario: Scenario | None = None
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent):
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent):
+        return self._act_spaces[agent]
+
+    @functools.cached_property
+    def _graph(self):
+        return self.builder.graph_edges()
+
+    def graph_edges(self) -> dict:
+        """Static edge indices per edge type (see :mod:`marl_restore.envs.observation`)."""
+        return self._graph
+
+    # ------------------------------------------------------------------ episode
+    def _draw_scenario(self, options: dict | None) -> Scenario:
+        options = options or {}
+        if "scenario" in options:
+            sc = options["scenario"]
+            if not isinstance(sc, Scenario):
+                raise TypeError("options['scenario'] must be a marl_restore Scenario")
+            return sc
+        family = options.get("family", self.config.family)
+        if "scenario_seed" in options:
+            seed = int(options["scenario_seed"])
+        else:
+            lo, hi = SPLITS[self.config.split]
+            seed = int(self._np_random.integers(lo, hi))
+        if family == "mixed":
+            family = MIXED_FAMILIES[int(self._np_random.integers(len(MIXED_FAMILIES)))]
+        return sample_scenario(self.feeder, family, seed, horizon_h=self.config.sim.horizon_h,
+                               shift_h=self.config.sim.shift_h)
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode.
+
+        Args:
+            seed: seeds the environment's generator, which draws the scenario seed (from the
+                configured split) and, for ``family="mixed"``, the family.
+            options: ``{"scenario": Scenario}`` to run a given scenario, or
+                ``{"scenario_seed": int, "family": str}`` to sample a given one.
+        """
+        if seed is not None:
+            self._np_random, _ = seeding.np_random(seed)
+        self.scenario = self._draw_scenario(options)
+        self.sim.reset(self.scenario, record=bool((options or {}).get("record", False)))
+        self.agents = list(self.possible_agents)
+        self.rewards = {a: 0.0 for a in self.agents}
+        self._cumulative_rewards = {a: 0.0 for a in self.agents}
+        self.terminations = {a: False for a in self.agents}
+        self.truncations = {a: False for a in self.agents}
+        self._last_decision_h = {a: 0.0 for a in self.agents}
+        self._set_infos()
+        self._select()
+
+    def _set_infos(self) -> None:
+        t = float(self.sim.t)
+        sc = self.scenario
+        self.infos = {a: {"t_h": t, "dt_h": t - self._last_decision_h[a], "scenario_seed": sc.seed,
+                          "family": sc.family} for a in self.agents}
+
+    def _select(self) -> None:
+        if self.sim.done:
+            self.terminations = {a: self.sim.terminated for a in self.agents}
+            self.truncations = {a: self.sim.truncated and not self.sim.terminated for a in self.agents}
+            self.agent_selection = self.agents[0] if self.agents else None
+            return
+        self.agent_selection = self.possible_agents[self.sim.due_crews()[0]]
+
+    def observe(self, agent):
+        return self.builder.observe(self.agent_index[agent])
+
+    def state(self) -> np.ndarray:
+        return self.builder.state()
+
+    def step(self, action):
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            self._was_dead_step(action)
+            if self.agents:
+                self.agent_selection = self.agents[0]
+            return
+        k = self.agent_index[agent]
+        if action is None:
+            raise ValueError(f"{agent}: action is None while the agent is live; pass an int in "
+                             f"[0, {self.layout.n_actions})")
+        self.sim.apply(k, int(action))  # raises on a masked action (default config) before any change
+        self._cumulative_rewards[agent] = 0.0
+        self._last_decision_h[agent] = float(self.sim.t)
+        acc = self.sim.advance() if not self.sim.due_crews() else None
+        r = self.config.reward.reward(acc) if acc is not None else 0.0  # violations accrue until then
+        self.rewards = {a: r for a in self.agents}
+        self._accumulate_rewards()
+        self._set_infos()
+        self._select()
+        if self.render_mode == "human":
+            print(self.render_text())
+
+    # ------------------------------------------------------------------ rendering
+    def render_text(self) -> str:
+        return render_ansi(self.sim) if self.scenario is not None else "(not reset)"
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self.render_mode == "ansi":
+            return self.render_text()
+        if self.render_mode == "rgb_array":
+            if self.scenario is None:
+                return np.zeros((520, 640, 3), np.uint8)
+            return render_rgb(self.sim)
+        print(self.render_text())
+        return None
+
+    def close(self):
+        pass
+
+
+def raw_env(feeder: str = "ieee13", n_crews: int = 3, family: str = "mixed", render_mode: str | None = None,
+            config: EnvConfig | None = None, **kwargs) -> RestorationEnv:
+    """The unwrapped AEC environment; keyword arguments are :class:`EnvConfig` fields."""
+    if config is None:
+        config = EnvConfig(feeder=str(feeder), n_crews=n_crews, family=family, **kwargs)
+    return RestorationEnv(config, render_mode=render_mode)
+
+
+def env(feeder: str = "ieee13", n_crews: int = 3, family: str = "mixed", render_mode: str | None = None,
+        config: EnvConfig | None = None, **kwargs) -> RestorationEnv:
+    """The AEC environment (see the module docstring) under PettingZoo's order-enforcing wrapper.
+
+    Same arguments as :func:`raw_env`.
+    """
+    return wrappers.OrderEnforcingWrapper(raw_env(feeder, n_crews, family, render_mode, config, **kwargs))
