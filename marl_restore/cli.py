@@ -120,6 +120,74 @@ def scenario(
         console.print(f"  map written to {plot_scenario(fd, sc, plot)}")
 
 
+def _metrics_table(title: str, summary: dict) -> Table:
+    t = Table(title=title)
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    fmt = {"ens_mwh": ("ENS (MWh)", "{:.2f}"), "crit_t95_min": ("critical t95 (min)", "{:.0f}"),
+           "travel_km": ("travel (km)", "{:.1f}"), "idle_h": ("idle (crew-h)", "{:.1f}"),
+           "decisions": ("decisions", "{}"), "replans": ("replans", "{}"), "violations": ("violations", "{}"),
+           "repairs": ("repairs", "{}"), "switch_ops": ("switch operations", "{}"), "reroutes": ("re-routes", "{}"),
+           "hours": ("episode length (h)", "{:.1f}"), "runtime_ms_per_decision": ("policy ms / decision", "{:.3f}"),
+           "runtime_ms_per_replan": ("policy ms / replan", "{:.3f}"), "terminated": ("all restored", "{}")}
+    for key, (label, f) in fmt.items():
+        if key in summary:
+            t.add_row(label, f.format(summary[key]))
+    return t
+
+
+@app.command()
+def simulate(
+    feeder: str = typer.Option("ieee13", help="built-in feeder name or a feeder folder"),
+    crews: int = typer.Option(3, min=1, help="number of crews K"),
+    family: str = typer.Option("hurricane", help="hurricane | flood | combined | shifted"),
+    seed: int = typer.Option(0, min=0, help="scenario seed"),
+    policy: str = typer.Option("random", help="policy name (random, hold, ...)"),
+    record: Optional[Path] = typer.Option(None, help="write the event and decision log to this .jsonl file"),
+    horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
+) -> None:
+    """Run one episode with a policy, show progress and print the metrics."""
+    from dataclasses import asdict
+
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from . import __version__
+    from .envs import EnvConfig, env as make_env
+    from .eval import available_policies, make_policy, run_episode
+    from .hazards import FAMILIES
+    from .replay import write_episode
+    from .sim import SimConfig
+
+    if family not in FAMILIES:
+        fail(f"unknown family {family!r}; choose one of {', '.join(FAMILIES)}")
+    if policy not in available_policies():
+        fail(f"unknown policy {policy!r}; available: {', '.join(available_policies())}")
+    fd = _feeder(feeder)
+    cfg = EnvConfig(feeder=feeder, n_crews=crews, family=family, sim=SimConfig(horizon_h=horizon_h))
+    try:
+        cfg.validate()
+    except ValueError as exc:
+        fail(str(exc))
+    e = make_env(config=cfg)
+    pol = make_policy(policy)
+    with Progress(TextColumn("[bold]simulating[/]"), BarColumn(), TextColumn("{task.completed:.1f} / {task.total:.0f} h"),
+                  TimeElapsedColumn(), console=err_console, transient=True) as prog:
+        task = prog.add_task("sim", total=horizon_h)
+        summary = run_episode(e, pol, options={"scenario_seed": seed, "family": family, "record": record is not None},
+                              on_step=lambda t: prog.update(task, completed=t))
+    sim = e.unwrapped.sim
+    sc = e.unwrapped.scenario
+    console.print(f"[bold]{fd.name}[/] · {family} · seed {seed} · K={crews} · policy {policy} · "
+                  f"{sc.n_damaged} damaged components")
+    console.print(_metrics_table("Episode metrics", summary))
+    if record is not None:
+        header = {"feeder": fd.name, "family": family, "scenario_seed": seed, "policy": policy,
+                  "library_version": __version__, "config": asdict(cfg), "fingerprint": sc.fingerprint()}
+        recs = [{"type": "decision" if r["event"] == "decision" else "event", **r} for r in sim.log]
+        write_episode(record, header, recs, summary)
+        console.print(f"  log written to {record} ({len(recs)} records)")
+
+
 def main() -> None:  # console-script entry point
     try:
         app()

@@ -1,0 +1,92 @@
+"""The Policy protocol shared by heuristics and learned policies, and the policy registry.
+
+A policy sees what a crew sees: the env's static information (``env_info``, from
+:func:`env_info`) and each observation. It never reads the simulator's private state.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["Policy", "register", "make_policy", "available_policies", "env_info", "RandomPolicy", "HoldPolicy"]
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """``reset(env_info)`` at episode start, then ``act(observation, agent) -> action``."""
+
+    name: str
+
+    def reset(self, env_info: dict) -> None: ...
+
+    def act(self, observation: dict, agent: str) -> int: ...
+
+
+_REGISTRY: dict[str, Callable[..., Policy]] = {}
+
+
+def register(name: str):
+    """Class decorator: make a policy constructible by name (``make_policy(name, **kw)``)."""
+
+    def deco(cls):
+        _REGISTRY[name] = cls
+        cls.name = name
+        return cls
+
+    return deco
+
+
+def available_policies() -> tuple[str, ...]:
+    return tuple(sorted(_REGISTRY))
+
+
+def make_policy(name: str, **kwargs) -> Policy:
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown method {name!r}; available: {', '.join(available_policies())}")
+    return _REGISTRY[name](**kwargs)
+
+
+def env_info(env) -> dict:
+    """Static, non-privileged information a policy may read: layout, graph, feeder facts."""
+    u = env.unwrapped if hasattr(env, "unwrapped") else env
+    return {
+        "feeder": u.feeder.name,
+        "n_crews": len(u.possible_agents),
+        "n_components": u.layout.n_components,
+        "n_switches": u.layout.n_switches,
+        "hold": u.layout.hold,
+        "ret": u.layout.ret,
+        "graph_edges": u.graph_edges(),
+        "component_xy_km": u.feeder.components.xy_km,
+        "component_class": u.feeder.components.cls,
+        "road_xy_km": u.feeder.roads.xy_km,
+        "component_road_node": u.feeder.roads.component_node,
+    }
+
+
+@register("random")
+class RandomPolicy:
+    """Uniform over the feasible actions (seeded)."""
+
+    def __init__(self, seed: int = 0):
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, env_info: dict) -> None:
+        pass
+
+    def act(self, observation: dict, agent: str) -> int:
+        return int(self.rng.choice(np.flatnonzero(observation["action_mask"])))
+
+
+@register("hold")
+class HoldPolicy:
+    """Never dispatches anyone (the do-nothing reference)."""
+
+    def reset(self, env_info: dict) -> None:
+        self.hold = env_info["hold"]
+
+    def act(self, observation: dict, agent: str) -> int:
+        return self.hold
