@@ -63,6 +63,7 @@ def env_info(env) -> dict:
         "component_class": u.feeder.components.cls,
         "road_xy_km": u.feeder.roads.xy_km,
         "component_road_node": u.feeder.roads.component_node,
+        "territory_across_km": u.feeder.settings.territory_across_km,
     }
 
 

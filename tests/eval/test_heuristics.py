@@ -1,0 +1,91 @@
+"""Heuristic choices on small hand-built observations."""
+
+import numpy as np
+import pytest
+
+from marl_restore.envs.observation import FEATURES
+from marl_restore.eval import available_policies, make_policy
+
+C = {n: i for i, n in enumerate(FEATURES["component"])}
+K = {n: i for i, n in enumerate(FEATURES["crew"])}
+
+
+def _obs(rows, crews=((0.0, 0.0, 1),), mask=None):
+    """rows: dicts of component features; crews: (x, y, self) tuples (x, y in territory units)."""
+    n = len(rows)
+    comp = np.zeros((n, len(FEATURES["component"])), np.float32)
+    for i, r in enumerate(rows):
+        for k, v in r.items():
+            comp[i, C[k]] = v
+    crew = np.zeros((len(crews), len(FEATURES["crew"])), np.float32)
+    for j, (x, y, me) in enumerate(crews):
+        crew[j, 0], crew[j, 1], crew[j, K["self"]], crew[j, K["on_shift"]] = x, y, me, 1
+    m = np.ones(n + 2, np.int8) if mask is None else np.asarray(mask, np.int8)
+    return {"observation": {"component": comp, "crew": crew}, "action_mask": m}
+
+
+def _info(n, xy=None):
+    return {"n_components": n, "hold": n, "ret": n + 1, "territory_across_km": 1.0,
+            "component_xy_km": np.zeros((n, 2)) if xy is None else np.asarray(xy, float)}
+
+
+def test_registry_has_baselines():
+    assert {"random", "hold", "greedy-value", "travel-aware"} <= set(available_policies())
+    with pytest.raises(ValueError, match="unknown method 'nope'"):
+        make_policy("nope")
+
+
+def test_greedy_prefers_value_per_hour():
+    # A: 0.5 MW for 1 h travel + 4 h repair = 0.1 MW/h; B: 0.3 MW for 0.5 + 1.0 h = 0.2 MW/h
+    rows = [dict(value_mw=0.5, travel_10h=0.1, est_repair_12h=4 / 12),
+            dict(value_mw=0.3, travel_10h=0.05, est_repair_12h=1 / 12)]
+    p = make_policy("greedy-value")
+    p.reset(_info(2))
+    assert p.act(_obs(rows), "crew_0") == 1
+
+
+def test_greedy_weights_critical_loads():
+    # equal times; A 0.3 MW non-critical vs B 0.2 MW critical: 0.2 * (1 + 2) = 0.6 > 0.3
+    rows = [dict(value_mw=0.3, travel_10h=0.1, est_repair_12h=0.25),
+            dict(value_mw=0.2, travel_10h=0.1, est_repair_12h=0.25, critical=1)]
+    p = make_policy("greedy-value")
+    p.reset(_info(2))
+    assert p.act(_obs(rows), "crew_0") == 1
+
+
+def test_greedy_respects_mask_and_holds():
+    rows = [dict(value_mw=1.0, travel_10h=0.1, est_repair_12h=0.25), dict(value_mw=0.1, travel_10h=0.1, est_repair_12h=0.25)]
+    p = make_policy("greedy-value")
+    p.reset(_info(2))
+    assert p.act(_obs(rows, mask=[0, 1, 1, 1]), "crew_0") == 1
+    assert p.act(_obs(rows, mask=[0, 0, 1, 1]), "crew_0") == 2  # HOLD
+
+
+def test_greedy_uses_blocked_load_when_no_single_repair_helps():
+    rows = [dict(value_mw=0.0, blocked_mw=0.2, travel_10h=0.1, est_repair_12h=0.25),
+            dict(value_mw=0.0, blocked_mw=1.0, travel_10h=0.1, est_repair_12h=0.25)]
+    p = make_policy("greedy-value")
+    p.reset(_info(2))
+    assert p.act(_obs(rows), "crew_0") == 1
+
+
+def test_travel_aware_penalises_long_drives():
+    # A: 0.6 MW, 2 h drive + 1 h: greedy rate 0.2; B: 0.25 MW, 0.1 h + 1 h: rate 0.227 -> both pick B,
+    # but with A at 1.2 h drive (rate 0.27) greedy picks A while travel-aware (exp(-1.2/0.5)) picks B.
+    rows = [dict(value_mw=0.6, travel_10h=0.12, est_repair_12h=1 / 12),
+            dict(value_mw=0.25, travel_10h=0.01, est_repair_12h=1 / 12)]
+    g, t = make_policy("greedy-value"), make_policy("travel-aware")
+    g.reset(_info(2))
+    t.reset(_info(2))
+    assert g.act(_obs(rows), "crew_0") == 0
+    assert t.act(_obs(rows), "crew_0") == 1
+
+
+def test_travel_aware_keeps_crews_in_their_area():
+    # equal value and time; component 0 sits next to the other crew, component 1 next to me
+    rows = [dict(value_mw=0.5, travel_10h=0.05, est_repair_12h=0.25), dict(value_mw=0.5, travel_10h=0.05, est_repair_12h=0.25)]
+    info = _info(2, xy=[[0.0, 0.0], [1.0, 0.0]])
+    t = make_policy("travel-aware")
+    t.reset(info)
+    obs = _obs(rows, crews=((0.9, 0.0, 1), (0.1, 0.0, 0)))
+    assert t.act(obs, "crew_0") == 1
