@@ -123,5 +123,8 @@ class Trip:
         return self.nodes[j], rem, real, j
 
     def remaining_segments(self, t_h: float) -> list[int]:
+        """Road segments still ahead at ``t_h`` (including the one being driven; none on the final leg)."""
+        if (t_h - self.t_depart_h) * self.speed_eff_kmph >= self.pre_eff_km + float(self.eff_cum_km[-1]):
+            return []
         _, _, _, j = self.position(t_h)
         return self.segments[max(j - 1, 0):]

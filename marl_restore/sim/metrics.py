@@ -63,10 +63,11 @@ class EpisodeMetrics:
         self.t_end_h = 0.0
 
     def load_integral(self, t0: float, t1: float) -> float:
-        """Exact integral of the hourly load multiplier over [t0, t1]."""
+        """Exact integral of the hourly load multiplier over [t0, t1] (the last hour's value holds
+        beyond the end of the profile, e.g. for a simulator horizon longer than the scenario's)."""
         def cum(t):
             n = len(self._mult)
-            t = min(max(t, 0.0), float(n))
+            t = max(t, 0.0)
             k = min(int(np.floor(t)), n - 1)
             return self._cum[k] + (t - k) * self._mult[k]
 

@@ -12,7 +12,18 @@ import numpy as np
 
 from ..grid.powerflow import within_limits
 
-__all__ = ["NetworkState"]
+__all__ = ["NetworkState", "limits_ok"]
+
+
+def limits_ok(feeder, switch_closed, load_served, bus_energized, limits) -> bool:
+    """LinDistFlow limits of the energized part only (de-energized capacitors inject nothing).
+
+    A network with at most the source bus energized carries no flow: only the source voltage counts
+    (``lindistflow`` does not handle a tree without branches).
+    """
+    if int(np.sum(bus_energized)) <= 1:
+        return limits.v_min_pu <= limits.source_v_pu <= limits.v_max_pu
+    return within_limits(feeder, switch_closed, load_served, limits, bus_energized=bus_energized)
 
 
 class NetworkState:
@@ -170,6 +181,6 @@ class NetworkState:
             if len(newly) == 0:
                 continue  # closing would energize nothing new: not a useful operation
             bus_on, served = topo.state(self.known, trial)
-            ok[s] = within_limits(self.feeder, trial, served, self.limits)
+            ok[s] = limits_ok(self.feeder, trial, served, bus_on, self.limits)
         self._switch_cache = (self.version, ok)
         return ok

@@ -118,12 +118,21 @@ class Simulator:
         self._due: list[int] = []
         self._accrual = Accrual()
         self.metrics.observe_state(0.0, self.net.state()[1])
+        self._log_state(self.net.state()[1])
         self._log("reset", feeder=self.feeder.name, family=scenario.family, seed=scenario.seed)
-        self.advance()
+        # what accrues before the first decision point is returned by the first advance() after it
+        self._accrual = self.advance()
 
     def _push(self, kind: EventKind, t: float, crew: int = -1, target: int = -1) -> None:
         version = int(self.version[crew]) if crew >= 0 else 0
         self.queue.push(Event(kind, float(t), crew, target, version))
+
+    def _log_state(self, served: np.ndarray) -> None:
+        """Record served load, critical loads served and cumulative travel (replays rebuild metrics)."""
+        if self.record:
+            crit = self.feeder.topology.load_critical
+            self._log("state", served_kw=float(self.feeder.topology.load_kw[served].sum()),
+                      critical_served=[int(v) for v in served[crit]], travel_km=float(self.metrics.travel_km))
 
     def _log(self, kind: str, **kw) -> None:
         if self.record:
@@ -205,16 +214,13 @@ class Simulator:
         if not 0 <= a < L.n_actions:
             raise ValueError(f"crew_{k}: action {a} is outside the action space [0, {L.n_actions})")
         m = self.mask(k)
+        if not m[a] and self.config.illegal_action == "raise":
+            raise ValueError(f"crew_{k}: action {a} ({self.describe(a)}) is masked as infeasible at "
+                                 f"t={self.t:.3f} h; {int(m.sum())} actions are feasible (HOLD={L.hold})")
         self._due.remove(k)
         self.metrics.decisions += 1
         self.metrics.decision_times.add(self.t)
         if not m[a]:
-            if self.config.illegal_action == "raise":
-                self._due.insert(0, k)
-                self._due.sort()
-                self.metrics.decisions -= 1
-                raise ValueError(f"crew_{k}: action {a} ({self.describe(a)}) is masked as infeasible at "
-                                 f"t={self.t:.3f} h; {int(m.sum())} actions are feasible (HOLD={L.hold})")
             self.metrics.violations += 1
             self._accrual.violations += 1
             self._log("violation", crew=k, action=a, meaning=self.describe(a))
@@ -251,6 +257,10 @@ class Simulator:
             self._credit_travel(k, driven)
         nodes = self.router.path(o_node, node)
         if not nodes:  # unreachable (the mask forbids it; a closure since may cause it)
+            if kind == TaskKind.REPAIR:
+                self.comp_claim[target] = -1
+            elif kind == TaskKind.SWITCH:
+                self.switch_claim[target] = -1
             self._become_idle(k, o_node, 0.0)
             return
         eff, real, segs = self.router.path_profile(nodes)
@@ -298,9 +308,9 @@ class Simulator:
             material = tickets = False
             while self.queue and self.queue.peek_time() <= self.t + 1e-12:
                 ev = self.queue.pop()
-                if ev.crew >= 0 and ev.kind in (EventKind.TRAVEL_END, EventKind.REPAIR_END, EventKind.SWITCH_END) \
+                if ev.crew >= 0 and ev.kind in (EventKind.TRAVEL_END, EventKind.REPAIR_END, EventKind.SWITCH_END, EventKind.BREAK_END) \
                         and ev.version != self.version[ev.crew]:
-                    continue  # stale: the crew was diverted
+                    continue  # stale: the crew was diverted (or its break cut by the shift end)
                 material |= ev.kind in MATERIAL
                 tickets |= ev.kind == EventKind.TICKET
                 self._handle(ev)
@@ -308,6 +318,7 @@ class Simulator:
                     break
             served = self.net.state()[1]
             self.metrics.observe_state(self.t, served)
+            self._log_state(served)
             self._accrual.crit_restored += self.metrics.pop_new_crit_restored()
             if self.done:
                 break
@@ -343,14 +354,16 @@ class Simulator:
             if not self.on_shift[k]:
                 continue
             st = self.status[k]
+            break_due = self.t - self.break_ref_h[k] >= cfg.break_every_h - 1e-9 and cfg.break_h > 0
             if st == CrewStatus.IDLE:
-                if self.t - self.break_ref_h[k] >= cfg.break_every_h - 1e-9 and cfg.break_h > 0:
+                if break_due:
                     self._start_break(k)
                     continue
                 if self.held[k] and not material:
                     continue
                 due.append(k)
-            elif st in (CrewStatus.TRAVEL, CrewStatus.RETURNING) and tickets and cfg.replan_on_tickets:
+            elif st in (CrewStatus.TRAVEL, CrewStatus.RETURNING) and tickets and cfg.replan_on_tickets \
+                    and not break_due:  # a crew owing a break finishes its trip, it takes no new task
                 due.append(k)
         self._due = due
 
@@ -434,7 +447,13 @@ class Simulator:
         self.trips[k] = None
         task, i = self.task[k], int(self.target[k])
         self._log("travel_end", crew=k, task=TaskKind(task).name.lower(), target=i)
-        if task == TaskKind.REPAIR:
+        if self.shift_over[k]:  # delayed past the shift end (a re-route): no job starts in overtime
+            if task == TaskKind.REPAIR:
+                self.comp_claim[i] = -1
+            elif task == TaskKind.SWITCH:
+                self.switch_claim[i] = -1
+            self._log("job_dropped", crew=k, reason="shift over")
+        elif task == TaskKind.REPAIR:
             if self.net.damaged[i] and self.net.component_isolated()[i]:
                 self.status[k] = CrewStatus.REPAIR
                 self.net.start_work(i)
@@ -446,6 +465,7 @@ class Simulator:
             self.comp_claim[i] = -1
         elif task == TaskKind.SWITCH:
             self.status[k] = CrewStatus.SWITCHING
+            self._log("switch_start", crew=k, switch=self.feeder.topology.switch_names[i])
             self.version[k] += 1
             self.task_end_h[k] = self.t + self.config.switch_op_h
             self._push(EventKind.SWITCH_END, self.task_end_h[k], k, i)
