@@ -10,7 +10,7 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Policy", "register", "make_policy", "available_policies", "env_info", "RandomPolicy", "HoldPolicy"]
+__all__ = ["Policy", "register", "make_policy", "available_policies", "env_info", "policy_module", "RandomPolicy", "HoldPolicy"]
 
 
 @runtime_checkable
@@ -40,6 +40,12 @@ def register(name: str):
 
 def available_policies() -> tuple[str, ...]:
     return tuple(sorted(_REGISTRY))
+
+
+def policy_module(name: str) -> str:
+    """The module that defines policy ``name`` (so worker processes can import and register it)."""
+    cls = _REGISTRY.get(name)
+    return getattr(cls, "__module__", "") if cls is not None else ""
 
 
 def make_policy(name: str, **kwargs) -> Policy:
