@@ -15,7 +15,7 @@ from rich.table import Table
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Post-storm distribution restoration with multi-agent RL.")
-console = Console()
+console = Console(width=None if sys.stdout.isatty() else 150)
 err_console = Console(stderr=True)
 
 
@@ -186,6 +186,106 @@ def simulate(
         recs = [{"type": "decision" if r["event"] == "decision" else "event", **r} for r in sim.log]
         write_episode(record, header, recs, summary)
         console.print(f"  log written to {record} ({len(recs)} records)")
+
+
+@app.command("eval")
+def eval_cmd(
+    feeder: str = typer.Option("ieee13", help="built-in feeder name or a feeder folder"),
+    crews: int = typer.Option(6, min=1, help="number of crews K"),
+    methods: str = typer.Option("greedy-value,travel-aware,random", help="comma-separated policy names"),
+    family: str = typer.Option("mixed", help="mixed | hurricane | flood | combined | shifted"),
+    scenarios: int = typer.Option(300, min=1, help="number of scenarios (first seeds of the split)"),
+    split: str = typer.Option("test", help="train | validation | test"),
+    workers: int = typer.Option(2, min=1, help="parallel worker processes"),
+    out: Path = typer.Option(Path("runs/eval"), help="folder for results.csv, run.json, tables and plots"),
+    record_dir: Optional[Path] = typer.Option(None, help="record every episode as a replay file in this folder"),
+    horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
+) -> None:
+    """Run every method on exactly the same scenarios and report Table II-style statistics."""
+    import time
+
+    from .eval.report import format_frame, format_table
+    from .eval.runner import EvalConfig, evaluate, save_results
+    from .eval.stats import format_paired, iqm_table, paired_comparison, per_family_table, summary_table
+
+    cfg = EvalConfig(feeder=feeder, n_crews=crews, methods=tuple(m.strip() for m in methods.split(",") if m.strip()),
+                     family=family, n_scenarios=scenarios, split=split, workers=workers, horizon_h=horizon_h,
+                     record_dir=str(record_dir) if record_dir else None)
+    try:
+        cfg.validate()
+    except ValueError as exc:
+        fail(str(exc))
+    t0 = time.perf_counter()
+    df = evaluate(cfg, progress=True)
+    wall = time.perf_counter() - t0
+    paths = save_results(df, cfg, out)
+    console.print(format_table(summary_table(df), title=f"{feeder}, K={crews}, {family}, {scenarios} scenarios "
+                                                         f"({split}): median [25th-75th pct]")[0])
+    if df["family"].nunique() > 1:
+        console.print(format_table(per_family_table(df), title="By family")[0])
+    console.print(format_frame(iqm_table(df), title="ENS interquartile mean [95% bootstrap CI]")[0])
+    if len(cfg.methods) > 1:
+        console.print(format_frame(format_paired(paired_comparison(df, "ens_mwh")), title="Paired ENS comparison")[0])
+    console.print(f"wall time {wall:.1f} s; results in {paths['csv'].parent if 'csv' in paths else out}")
+
+
+@app.command()
+def replay(
+    file: Path = typer.Argument(..., help="a recorded episode (.jsonl)"),
+    agent: Optional[str] = typer.Option(None, help="show one crew's decisions, e.g. crew_3"),
+    at: Optional[float] = typer.Option(None, help="show the state at this time (h)"),
+    plot: Optional[Path] = typer.Option(None, help="write a Gantt chart of crews and the served load to this PNG"),
+    limit: int = typer.Option(40, min=1, help="rows of the timeline / decisions to show"),
+) -> None:
+    """Inspect a recorded episode: summary and timeline, one crew, the state at a time, a Gantt chart."""
+    from .replay import ReplayFormatError, load_replay
+
+    try:
+        rep = load_replay(file)
+    except (ReplayFormatError, FileNotFoundError) as exc:
+        fail(str(exc))
+    h = rep.header
+    console.print(f"[bold]{h['feeder']}[/] · {h['family']} · seed {h['scenario_seed']} · {h.get('label', '')} · "
+                  f"K={h.get('n_crews')} · version {h.get('library_version')}")
+    console.print(_metrics_table("Episode summary", rep.summary))
+    if agent is None and at is None:
+        tl = rep.timeline()
+        t = Table(title=f"Timeline (first {limit} of {len(tl)} events)")
+        for c in ("t (h)", "event", "crew", "detail"):
+            t.add_column(c)
+        for _, e in tl.head(limit).iterrows():
+            crew = "" if e.get("crew") is None or e.get("crew") != e.get("crew") else f"crew_{int(e['crew'])}"
+            detail = e.get("name") if isinstance(e.get("name"), str) else (e.get("switch") or "")
+            t.add_row(f"{e['t_h']:.2f}", str(e["event"]), crew, str(detail if detail == detail else ""))
+        console.print(t)
+    if agent is not None:
+        d = rep.agent(agent)
+        if d.empty:
+            fail(f"no decisions for {agent!r}; crews are crew_0..crew_{int(h.get('n_crews', 1)) - 1}")
+        t = Table(title=f"{agent}: {len(d)} decisions")
+        for c in ("t (h)", "status", "feasible", "chosen", "ETA (h)", "value (kW)", "reward since", "greedy would",
+                  "top-k"):
+            t.add_column(c)
+        for _, r in d.head(limit).iterrows():
+            eta = r.get("eta_h")
+            val = r.get("marginal_value_kw")
+            topk = r.get("top_k") if isinstance(r.get("top_k"), list) else []
+            t.add_row(f"{r['t_h']:.2f}", str(r["status"]), str(r["n_feasible"]), str(r["meaning"]),
+                      f"{eta:.2f}" if eta == eta and eta is not None else "",
+                      f"{val:.0f}" if val == val and val is not None else "", f"{r['reward_since_last']:.2f}",
+                      "" if r.get("agrees_with_greedy") else str(r.get("greedy_meaning")),
+                      "; ".join(f"{m} {p:.2f}" for _, p, m in topk[:3]))
+        console.print(t)
+    if at is not None:
+        st = rep.state_at(at)
+        console.print(f"state at t={at:.2f} h: energized {100 * st['energized_share']:.1f} %")
+        console.print(f"  known, unrepaired ({len(st['known_unrepaired'])}): {', '.join(st['known_unrepaired'][:20])}")
+        console.print(f"  unknown, unrepaired ({len(st['unknown_unrepaired'])}): "
+                      f"{', '.join(st['unknown_unrepaired'][:20])}")
+        console.print(f"  repaired ({len(st['repaired'])})")
+        console.print("  crews: " + ", ".join(f"{c} {s}" for c, s in st["crews"].items()))
+    if plot is not None:
+        console.print(f"  Gantt chart written to {rep.plot(plot)}")
 
 
 def main() -> None:  # console-script entry point

@@ -52,6 +52,11 @@ class FamilySpec:
         rho0: travel-time inflation at t=0 (eases to 1 by ``rho_end_h``).
         rho_end_h: time by which debris inflation is gone.
         recession_h: flood recession time constant (roads reopen as depth falls).
+        discovery_theta_h: scale of the Gamma(k=2) post-eye surge of ticket confirmations.
+            parameters.md section 6 gives 12 h for utility-wide events (full assessment in
+            24-48 h when restoration takes 10+ days); a single ~900-customer feeder with ~12 km
+            of line is patrolled faster, so 6 h (mean 12 h, ~95 % known by ~30 h with the
+            night slowdown) is the default (A). ``shifted`` keeps the slow 12 h.
     """
 
     name: str
@@ -71,6 +76,7 @@ class FamilySpec:
     rho0: tuple[float, float] = (1.2, 1.8)
     rho_end_h: tuple[float, float] = (72.0, 120.0)
     recession_h: tuple[float, float] = (12.0, 36.0)
+    discovery_theta_h: float = 6.0
 
 
 FAMILIES: dict[str, FamilySpec] = {
@@ -79,7 +85,8 @@ FAMILIES: dict[str, FamilySpec] = {
     "combined": FamilySpec("combined", wind=True, flood=True, flood_peak_m=(0.4, 1.4)),
     "shifted": FamilySpec("shifted", wind=True, flood=True, categories=(5,), offset_rm=(1.5, 3.0),
                           flood_peak_m=(1.2, 2.5), flood_ell_km=(2.5, 5.0), copula_ell_km=(3.0, 6.0),
-                          road_q_scale=0.6, rho0=(1.8, 2.0), rho_end_h=(120.0, 168.0), recession_h=(36.0, 72.0)),
+                          road_q_scale=0.6, rho0=(1.8, 2.0), rho_end_h=(120.0, 168.0), recession_h=(36.0, 72.0),
+                          discovery_theta_h=12.0),
 }
 
 SPLITS: dict[str, tuple[int, int]] = {

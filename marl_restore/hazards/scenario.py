@@ -275,7 +275,8 @@ def sample_scenario(feeder, family: str, seed: int, *, horizon_h: float = 168.0,
     confirm = np.full(n_c, np.inf)
     confirm[known0] = 0.0
     if len(rest):
-        rate = DiscoveryRate(n_expected=float(len(rest)), t_clear_h=0.0, t0_clock_h=clock_h0)
+        rate = DiscoveryRate(n_expected=float(len(rest)), t_clear_h=0.0, theta_h=spec.discovery_theta_h,
+                             t0_clock_h=clock_h0)
         times = np.sort(sample_arrival_times(rng_disc, len(rest), rate, horizon_h))
         confirm[rng_disc.permutation(rest)] = np.maximum(times, 1e-3)
 
