@@ -1,0 +1,77 @@
+"""The command line: each subcommand runs, and bad arguments exit non-zero with a clear message."""
+
+import json
+
+from typer.testing import CliRunner
+
+from marl_restore.cli import app
+
+runner = CliRunner()
+
+
+def test_help_lists_commands():
+    r = runner.invoke(app, ["--help"])
+    assert r.exit_code == 0
+    for cmd in ("feeders", "scenario", "simulate", "eval", "replay"):
+        assert cmd in r.output
+
+
+def test_feeders():
+    r = runner.invoke(app, ["feeders"])
+    assert r.exit_code == 0 and "ieee13" in r.output and "ieee123" in r.output and "3466" in r.output
+
+
+def test_scenario_summary_and_plot(tmp_path):
+    png = tmp_path / "m.png"
+    r = runner.invoke(app, ["scenario", "--feeder", "ieee123", "--family", "combined", "--seed", "2", "--plot", str(png)])
+    assert r.exit_code == 0, r.output
+    assert "Damage by class" in r.output and "closed roads" in r.output and "critical loads out" in r.output
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_scenario_bad_arguments():
+    r = runner.invoke(app, ["scenario", "--family", "tornado"])
+    assert r.exit_code == 2 and "unknown family 'tornado'" in r.output
+    r = runner.invoke(app, ["scenario", "--feeder", "nowhere"])
+    assert r.exit_code == 2 and "neither a built-in feeder" in r.output
+    r = runner.invoke(app, ["scenario", "--seed", "-3"])
+    assert r.exit_code == 2
+
+
+def test_simulate_record_and_replay(tmp_path):
+    log = tmp_path / "ep.jsonl"
+    r = runner.invoke(app, ["simulate", "--feeder", "ieee13", "--crews", "3", "--family", "hurricane", "--seed", "1",
+                            "--policy", "greedy-value", "--record", str(log), "--horizon-h", "72"])
+    assert r.exit_code == 0, r.output
+    assert "ENS (MWh)" in r.output and log.is_file()
+    head = json.loads(log.read_text().splitlines()[0])
+    assert head["format"] == "marl_restore.episode" and head["version"] == 1
+    r = runner.invoke(app, ["simulate", "--policy", "psychic"])
+    assert r.exit_code == 2 and "unknown policy" in r.output
+
+
+def test_eval_and_replay_commands(tmp_path):
+    out, rec = tmp_path / "ev", tmp_path / "rec"
+    r = runner.invoke(app, ["eval", "--feeder", "ieee13", "--crews", "3", "--methods", "greedy-value,random",
+                            "--scenarios", "2", "--workers", "1", "--horizon-h", "48", "--out", str(out),
+                            "--record-dir", str(rec)])
+    assert r.exit_code == 0, r.output
+    assert "ENS (MWh)" in r.output and (out / "results.csv").is_file() and (out / "run.json").is_file()
+    files = sorted(rec.glob("*.jsonl"))
+    assert len(files) == 4
+    r = runner.invoke(app, ["replay", str(files[0])])
+    assert r.exit_code == 0 and "Timeline" in r.output
+    r = runner.invoke(app, ["replay", str(files[0]), "--agent", "crew_0", "--at", "5", "--plot", str(tmp_path / "g.png")])
+    assert r.exit_code == 0, r.output
+    assert "state at t=5.00 h" in r.output and (tmp_path / "g.png").is_file()
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(files[0].read_text().splitlines()[0] + "\n{oops\n")
+    r = runner.invoke(app, ["replay", str(bad)])
+    assert r.exit_code == 2 and "line 2" in r.output
+
+
+def test_eval_bad_inputs():
+    r = runner.invoke(app, ["eval", "--methods", "greedy-value,oracle"])
+    assert r.exit_code == 2 and "oracle" in r.output
+    r = runner.invoke(app, ["eval", "--split", "holdout"])
+    assert r.exit_code == 2 and "split" in r.output
