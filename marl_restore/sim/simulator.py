@@ -31,7 +31,12 @@ __all__ = ["Simulator"]
 #: events after which crews that chose HOLD while idle are asked again
 MATERIAL = {EventKind.TICKET, EventKind.REPAIR_END, EventKind.SWITCH_END, EventKind.ROAD_REOPENED,
             EventKind.ROAD_CLOSED}
-BUSY = (CrewStatus.TRAVEL, CrewStatus.REPAIR, CrewStatus.SWITCHING, CrewStatus.RETURNING)
+# plain ints for the hot path (IntEnum attribute lookups cost ~1 us each)
+IDLE, TRAVEL, REPAIR, SWITCHING, BREAK, OFF, RETURNING = (int(s) for s in (
+    CrewStatus.IDLE, CrewStatus.TRAVEL, CrewStatus.REPAIR, CrewStatus.SWITCHING, CrewStatus.BREAK, CrewStatus.OFF,
+    CrewStatus.RETURNING))
+MOVING = (TRAVEL, RETURNING)
+BUSY = (TRAVEL, REPAIR, SWITCHING, RETURNING)
 
 
 class Simulator:
@@ -82,7 +87,7 @@ class Simulator:
         self.comp_claim = np.full(n_c, -1, np.int64)
         self.switch_claim = np.full(n_s, -1, np.int64)
         # crews
-        self.status = np.full(K, CrewStatus.OFF, np.int64)
+        self.status = np.full(K, OFF, np.int64)
         self.node = self.depot_node[self.depot_of].copy()
         self.at_leg_km = self.depot_leg[self.depot_of].copy()  # off-road leg of where the crew stands
         self.task = np.full(K, TaskKind.NONE, np.int64)
@@ -117,6 +122,8 @@ class Simulator:
         self.truncated = False
         self._due: list[int] = []
         self._accrual = Accrual()
+        self._rho_at = None
+        self._travel_cache: dict[int, tuple] = {}
         self.metrics.observe_state(0.0, self.net.state()[1])
         self._log_state(self.net.state()[1])
         self._log("reset", feeder=self.feeder.name, family=scenario.family, seed=scenario.seed)
@@ -147,25 +154,38 @@ class Simulator:
         return max(0.0, self.shift_end_h[k] - self.t) if self.on_shift[k] else 0.0
 
     def rho(self) -> float:
-        return float(self.scenario.rho(self.t))
+        """Travel-time inflation rho_t now (cached per event time)."""
+        if self._rho_at != self.t:
+            self._rho_at = self.t
+            self._rho = float(self.scenario.rho(self.t))
+        return self._rho
 
     def origin(self, k: int) -> tuple[int, float, float]:
         """Where crew ``k`` starts a new trip from: ``(node, eff_km_to_node, real_km_driven_so_far)``."""
         trip = self.trips[k]
-        if trip is not None and self.status[k] in (CrewStatus.TRAVEL, CrewStatus.RETURNING):
+        if trip is not None and self.status[k] in MOVING:
             node, rem, driven, _ = trip.position(self.t)
             return node, rem, driven
         return int(self.node[k]), float(self.at_leg_km[k]), 0.0
 
     def travel_h_to_nodes(self, k: int) -> tuple[np.ndarray, float]:
-        """Travel time (h) from crew ``k`` to every road node, and the extra km before its first node."""
+        """Travel time (h) from crew ``k`` to every road node, and the extra km before its first node.
+
+        Cached per (time, crew task version, road state): masks and observations share it.
+        """
+        key = (self.t, int(self.version[k]), self.router.version, int(self.status[k]))
+        hit = self._travel_cache.get(k)
+        if hit is not None and hit[0] == key:
+            return hit[1]
         node, pre, _ = self.origin(k)
         d = self.router.distances_km(node)
-        return (pre + d) * self.rho() / self.config.crew_speed_kmph, pre
+        out = ((pre + d) * (self.rho() / self.config.crew_speed_kmph), pre)
+        self._travel_cache[k] = (key, out)
+        return out
 
     def component_travel_h(self, k: int) -> np.ndarray:
         t_nodes, _ = self.travel_h_to_nodes(k)
-        return t_nodes[self.comp_node] + self.comp_leg * self.rho() / self.config.crew_speed_kmph
+        return t_nodes[self.comp_node] + self.comp_leg * (self.rho() / self.config.crew_speed_kmph)
 
     def mask(self, k: int) -> np.ndarray:
         """int8 feasibility mask of crew ``k`` over the action layout (HOLD is always 1)."""
@@ -191,7 +211,7 @@ class Simulator:
                 sw_ok[self.target[k]] = False
             m[L.n_components:L.hold] = sw_ok
         home = self.depot_of[k]
-        at_home = self.status[k] == CrewStatus.IDLE and self.node[k] == self.depot_node[home]
+        at_home = self.status[k] == IDLE and self.node[k] == self.depot_node[home]
         going_home = self.task[k] == TaskKind.RETURN
         t_home = self.travel_h_to_nodes(k)[0][self.depot_node[home]]
         m[L.ret] = int(not at_home and not going_home and np.isfinite(t_home))
@@ -228,7 +248,7 @@ class Simulator:
         kind, i = L.decode(a)
         self._log("decision", crew=k, action=a, meaning=self.describe(a), feasible=int(m.sum()))
         if kind == "hold":
-            if self.status[k] == CrewStatus.IDLE:
+            if self.status[k] == IDLE:
                 self.held[k] = True
             return
         self.held[k] = False
@@ -246,14 +266,14 @@ class Simulator:
 
     def _release(self, k: int) -> None:
         """Drop crew ``k``'s current claim (a diverted trip) and credit the km already driven."""
-        if self.task[k] == TaskKind.REPAIR and self.status[k] == CrewStatus.TRAVEL:
+        if self.task[k] == TaskKind.REPAIR and self.status[k] == TRAVEL:
             self.comp_claim[self.target[k]] = -1
-        elif self.task[k] == TaskKind.SWITCH and self.status[k] == CrewStatus.TRAVEL:
+        elif self.task[k] == TaskKind.SWITCH and self.status[k] == TRAVEL:
             self.switch_claim[self.target[k]] = -1
 
     def _start_trip(self, k: int, kind: TaskKind, target: int, node: int, leg_km: float) -> None:
         o_node, pre, driven = self.origin(k)
-        if self.trips[k] is not None and self.status[k] in (CrewStatus.TRAVEL, CrewStatus.RETURNING):
+        if self.trips[k] is not None and self.status[k] in MOVING:
             self._credit_travel(k, driven)
         nodes = self.router.path(o_node, node)
         if not nodes:  # unreachable (the mask forbids it; a closure since may cause it)
@@ -269,7 +289,7 @@ class Simulator:
         self.version[k] += 1
         self.task[k] = kind
         self.target[k] = target
-        self.status[k] = CrewStatus.RETURNING if kind == TaskKind.RETURN else CrewStatus.TRAVEL
+        self.status[k] = RETURNING if kind == TaskKind.RETURN else TRAVEL
         self.task_end_h[k] = self.t + self.trips[k].duration_h
         self._push(EventKind.TRAVEL_END, self.task_end_h[k], k, target)
 
@@ -279,7 +299,7 @@ class Simulator:
         self._accrual.travel_km += km
 
     def _become_idle(self, k: int, node: int, leg_km: float) -> None:
-        self.status[k] = CrewStatus.IDLE
+        self.status[k] = IDLE
         self.task[k] = TaskKind.NONE
         self.target[k] = -1
         self.trips[k] = None
@@ -291,7 +311,7 @@ class Simulator:
             self._go_off(k)
 
     def _go_off(self, k: int) -> None:
-        self.status[k] = CrewStatus.OFF
+        self.status[k] = OFF
         self.on_shift[k] = False
         self.shift_over[k] = False
         self._log("shift_end", crew=k)
@@ -340,7 +360,7 @@ class Simulator:
             return
         unserved_kw = self.net.total_kw - self.net.served_kw
         ens = unserved_kw * self.metrics.load_integral(t0, t1) / 1000.0
-        idle = float(np.sum((self.status == CrewStatus.IDLE) & self.on_shift)) * (t1 - t0)
+        idle = float(np.sum((self.status == IDLE) & self.on_shift)) * (t1 - t0)
         self.metrics.ens_mwh += ens
         self.metrics.idle_h += idle
         self._accrual.ens_mwh += ens
@@ -355,20 +375,20 @@ class Simulator:
                 continue
             st = self.status[k]
             break_due = self.t - self.break_ref_h[k] >= cfg.break_every_h - 1e-9 and cfg.break_h > 0
-            if st == CrewStatus.IDLE:
+            if st == IDLE:
                 if break_due:
                     self._start_break(k)
                     continue
                 if self.held[k] and not material:
                     continue
                 due.append(k)
-            elif st in (CrewStatus.TRAVEL, CrewStatus.RETURNING) and tickets and cfg.replan_on_tickets \
+            elif st in MOVING and tickets and cfg.replan_on_tickets \
                     and not break_due:  # a crew owing a break finishes its trip, it takes no new task
                 due.append(k)
         self._due = due
 
     def _start_break(self, k: int) -> None:
-        self.status[k] = CrewStatus.BREAK
+        self.status[k] = BREAK
         self.version[k] += 1
         self._log("break_start", crew=k)
         self._push(EventKind.BREAK_END, self.t + self.config.break_h, k)
@@ -386,7 +406,7 @@ class Simulator:
             self._log("ticket", component=ev.target, name=self.feeder.components.names[ev.target])
         elif kind == EventKind.SHIFT_START:
             self.on_shift[k] = True
-            self.status[k] = CrewStatus.IDLE
+            self.status[k] = IDLE
             self.shift_end_h[k] = self.t + cfg.shift_h
             self.break_ref_h[k] = self.t
             self.held[k] = False
@@ -397,12 +417,12 @@ class Simulator:
             if self.status[k] in BUSY:
                 self.shift_over[k] = True  # finish the job in hand first
             elif self.on_shift[k]:
-                if self.status[k] == CrewStatus.BREAK:
+                if self.status[k] == BREAK:
                     self.version[k] += 1
                 self._go_off(k)
         elif kind == EventKind.BREAK_END:
-            if self.status[k] == CrewStatus.BREAK:
-                self.status[k] = CrewStatus.IDLE
+            if self.status[k] == BREAK:
+                self.status[k] = IDLE
                 self.break_ref_h[k] = self.t
                 self._log("break_end", crew=k)
         elif kind == EventKind.TRAVEL_END:
@@ -455,7 +475,7 @@ class Simulator:
             self._log("job_dropped", crew=k, reason="shift over")
         elif task == TaskKind.REPAIR:
             if self.net.damaged[i] and self.net.component_isolated()[i]:
-                self.status[k] = CrewStatus.REPAIR
+                self.status[k] = REPAIR
                 self.net.start_work(i)
                 self.version[k] += 1
                 self.task_end_h[k] = self.t + float(self.scenario.repair_h[i])
@@ -464,7 +484,7 @@ class Simulator:
                 return
             self.comp_claim[i] = -1
         elif task == TaskKind.SWITCH:
-            self.status[k] = CrewStatus.SWITCHING
+            self.status[k] = SWITCHING
             self._log("switch_start", crew=k, switch=self.feeder.topology.switch_names[i])
             self.version[k] += 1
             self.task_end_h[k] = self.t + self.config.switch_op_h
@@ -478,7 +498,7 @@ class Simulator:
         affected = []
         for k in range(self.K):
             trip = self.trips[k]
-            if trip is not None and self.status[k] in (CrewStatus.TRAVEL, CrewStatus.RETURNING):
+            if trip is not None and self.status[k] in MOVING:
                 if closed_now & set(trip.remaining_segments(self.t)):
                     node, rem, driven, _ = trip.position(self.t)
                     affected.append((k, node, rem, driven))

@@ -1,0 +1,147 @@
+"""The full restoration policy: encoder + per-crew GRU memory + actor + centralized critic."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+from torch_geometric.data import Batch, HeteroData
+
+from .actor import CrewActor, assemble_actions, masked_distribution, select_actions
+from .critic import CentralCritic
+from .encoder import HeteroEncoder
+from .graph import GLOBAL_DIM, GraphBuilder, SWITCH_EDGE, node_batch, node_counts
+from .memory import CrewMemory
+
+__all__ = ["PolicyOutput", "RestorationPolicyNet", "GraphPolicy"]
+
+
+class PolicyOutput(NamedTuple):
+    """``logits`` (B, A_max) raw (padding 0), ``mask`` (B, A_max) bool (masked and padding False),
+    ``lengths`` (B,) actions per graph, ``value`` (B,), ``h`` (B, G) the acting crews' new GRU states."""
+
+    logits: Tensor
+    mask: Tensor
+    lengths: Tensor
+    value: Tensor
+    h: Tensor
+
+
+class RestorationPolicyNet(nn.Module):
+    r"""Actor-critic over decision graphs; one set of weights for any feeder and crew count.
+
+    Per decision ``b`` (acting crew ``k_b``): node embeddings from :class:`HeteroEncoder`; the GRU
+    input is ``[crew embedding of k_b, global_x]``; the actor context is
+    ``[crew embedding of k_b, new GRU state]``; the critic sees the pooled graph, global_x, the
+    crew embedding and the new GRU state.
+
+    Args:
+        hidden: encoder / MLP width H.
+        layers: message-passing rounds.
+        conv: ``"sage"`` or ``"gatv2"``.
+        gru_hidden: GRU state size G.
+        heads: GATv2 heads.
+
+    Shapes: ``forward(batch, h)`` with a :class:`HeteroData` or :class:`Batch` of B graphs and
+    ``h`` (B, G) -> :class:`PolicyOutput`.
+    """
+
+    def __init__(self, hidden: int = 64, layers: int = 2, conv: str = "sage", gru_hidden: int = 128, heads: int = 1):
+        super().__init__()
+        self.hidden, self.layers, self.conv, self.gru_hidden, self.heads = hidden, layers, conv, gru_hidden, heads
+        self.encoder = HeteroEncoder(hidden, layers, conv, heads)
+        self.memory = CrewMemory(hidden + GLOBAL_DIM, gru_hidden)
+        self.actor = CrewActor(hidden, ctx_dim=hidden + gru_hidden)
+        self.critic = CentralCritic(hidden, gru_hidden)
+
+    def reset_parameters(self) -> None:
+        for m in (self.encoder, self.memory, self.actor, self.critic):
+            m.reset_parameters()
+
+    def config(self) -> dict:
+        return {"hidden": self.hidden, "layers": self.layers, "conv": self.conv, "gru_hidden": self.gru_hidden,
+                "heads": self.heads}
+
+    @classmethod
+    def from_config(cls, config: dict) -> "RestorationPolicyNet":
+        return cls(**config)
+
+    def initial_state(self, n_crews: int, device=None) -> Tensor:
+        """Zeros (n_crews, G): every crew's memory at episode start."""
+        return self.memory.initial_state(n_crews, device)
+
+    def embed(self, data: HeteroData | Batch) -> dict[str, Tensor]:
+        """Node embeddings {t: (N_t, H)}."""
+        return self.encoder(data.x_dict, data.edge_index_dict, data.edge_attr_dict)
+
+    def forward(self, data: HeteroData | Batch, h: Tensor) -> PolicyOutput:
+        emb = self.embed(data)
+        gx = data.global_x
+        B = gx.shape[0]
+        crew = data["crew"]
+        self_idx = crew.self_index + (crew.ptr[:-1] if getattr(crew, "ptr", None) is not None else 0)
+        crew_self = emb["crew"][self_idx]
+        new_h = self.memory(torch.cat([crew_self, gx], -1), h)
+        ctx = torch.cat([crew_self, new_h], -1)
+        comp = data["component"]
+        sw = data["switch"]
+        cb, sb = node_batch(comp), node_batch(sw)
+        sw_comp = data[SWITCH_EDGE].edge_index[1]  # switches are numbered 0..S-1 per graph, in order
+        comp_l, sw_l, special = self.actor(ctx, emb["component"], comp.x, cb, emb["component"][sw_comp], sw.x, sb)
+        logits, mask, lengths = assemble_actions(comp_l, cb, node_counts(comp, B), sw_l, sb, node_counts(sw, B),
+                                                 special, data.action_mask)
+        batch = {t: node_batch(data[t]) for t in ("bus", "component", "road", "crew")}
+        value = self.critic(emb, batch, gx, crew_self, new_h)
+        return PolicyOutput(logits, mask, lengths, value, new_h)
+
+    @torch.no_grad()
+    def act(self, data: HeteroData | Batch, h: Tensor, greedy: bool = False, temperature: float = 1.0,
+            generator: torch.Generator | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Actions (B,), their log-probs (B,), values (B,) and new GRU states (B, G)."""
+        out = self(data, h)
+        a, logp = select_actions(out.logits, out.mask, greedy, temperature, generator)
+        return a, logp, out.value, out.h
+
+    def evaluate(self, data: HeteroData | Batch, h: Tensor, actions: Tensor, temperature: float = 1.0
+                 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """For training: log-probs (B,), entropies (B,), values (B,) and new GRU states (B, G)."""
+        out = self(data, h)
+        dist = masked_distribution(out.logits, out.mask, temperature)
+        return dist.log_prob(actions), dist.entropy(), out.value, out.h
+
+    def __repr__(self) -> str:
+        c = self.config()
+        return f"{self.__class__.__name__}(" + ", ".join(f"{k}={v!r}" for k, v in c.items()) + ")"
+
+
+class GraphPolicy:
+    """:class:`~marl_restore.eval.policy.Policy` adapter around a :class:`RestorationPolicyNet`.
+
+    ``reset(env_info)`` builds the :class:`GraphBuilder` from ``env_info["graph_edges"]`` and zeroes
+    every crew's memory; ``act(observation, agent)`` returns an int action (greedy by default).
+    """
+
+    name = "gnn"
+
+    def __init__(self, net: RestorationPolicyNet, greedy: bool = True, temperature: float = 1.0, seed: int = 0):
+        self.net = net.eval()
+        self.greedy, self.temperature = greedy, temperature
+        self.generator = torch.Generator().manual_seed(seed)
+        self.builder: GraphBuilder | None = None
+        self.h: Tensor | None = None
+
+    def reset(self, env_info: dict) -> None:
+        K = int(env_info["n_crews"])
+        self.builder = GraphBuilder(env_info["graph_edges"], K)
+        self.h = self.net.initial_state(K)
+
+    def act(self, observation: dict, agent: str) -> int:
+        k = int(str(agent).rsplit("_", 1)[-1])
+        data = self.builder.build(observation, k)
+        a, _, _, h = self.net.act(data, self.h[k:k + 1], self.greedy, self.temperature, self.generator)
+        self.h[k] = h[0]
+        return int(a[0])
+
+    def __repr__(self) -> str:
+        return f"{self.__class__.__name__}({self.net!r}, greedy={self.greedy})"
