@@ -41,6 +41,7 @@ class EpisodeMetrics:
     travel_km: float = 0.0
     idle_h: float = 0.0
     decisions: int = 0
+    events: int = 0
     violations: int = 0
     reroutes: int = 0
     switch_ops: int = 0
@@ -108,6 +109,7 @@ class EpisodeMetrics:
             "travel_km": float(self.travel_km),
             "idle_h": float(self.idle_h),
             "decisions": self.decisions,
+            "events": self.events,
             "replans": self.replans,
             "violations": self.violations,
             "reroutes": self.reroutes,

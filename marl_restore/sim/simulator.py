@@ -333,6 +333,7 @@ class Simulator:
                     continue  # stale: the crew was diverted (or its break cut by the shift end)
                 material |= ev.kind in MATERIAL
                 tickets |= ev.kind == EventKind.TICKET
+                self.metrics.events += 1
                 self._handle(ev)
                 if self.done:
                     break
