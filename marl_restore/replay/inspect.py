@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..sim.metrics import hourly_integral
 from .format import read_episode
 
 __all__ = ["Replay", "load_replay", "crew_intervals"]
@@ -48,12 +49,7 @@ class Replay:
         cum = np.r_[0.0, np.cumsum(mult)]
 
         def integral(t0, t1):
-            def c(t):
-                t = min(max(t, 0.0), float(len(mult)))
-                k = min(int(np.floor(t)), len(mult) - 1)
-                return cum[k] + (t - k) * mult[k]
-
-            return c(t1) - c(t0)
+            return hourly_integral(mult, cum, t0, t1)
 
         total = float(self.header["total_kw"])
         t_end = float(self.summary.get("hours", st["t_h"].iloc[-1] if len(st) else 0.0))

@@ -13,7 +13,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Accrual", "EpisodeMetrics"]
+__all__ = ["Accrual", "EpisodeMetrics", "hourly_integral"]
+
+
+def hourly_integral(mult: np.ndarray, cum: np.ndarray, t0: float, t1: float) -> float:
+    """Exact integral over [t0, t1] of an hourly piecewise-constant profile ``mult``.
+
+    ``cum`` is ``r_[0, cumsum(mult)]``. The last hour's value holds beyond the end of the
+    profile (e.g. for a simulator horizon longer than the scenario's).
+    """
+    def c(t):
+        t = max(t, 0.0)
+        k = min(int(np.floor(t)), len(mult) - 1)
+        return cum[k] + (t - k) * mult[k]
+
+    return c(t1) - c(t0)
 
 
 @dataclass
@@ -64,15 +78,7 @@ class EpisodeMetrics:
         self.t_end_h = 0.0
 
     def load_integral(self, t0: float, t1: float) -> float:
-        """Exact integral of the hourly load multiplier over [t0, t1] (the last hour's value holds
-        beyond the end of the profile, e.g. for a simulator horizon longer than the scenario's)."""
-        def cum(t):
-            n = len(self._mult)
-            t = max(t, 0.0)
-            k = min(int(np.floor(t)), n - 1)
-            return self._cum[k] + (t - k) * self._mult[k]
-
-        return cum(t1) - cum(t0)
+        return hourly_integral(self._mult, self._cum, t0, t1)
 
     def observe_state(self, t_h: float, load_served: np.ndarray) -> None:
         served = np.asarray(load_served, bool)[self._crit]
