@@ -223,7 +223,9 @@ def eval_cmd(
                                                          f"({split}): median [25th-75th pct]")[0])
     if df["family"].nunique() > 1:
         console.print(format_table(per_family_table(df), title="By family")[0])
-    console.print(format_frame(iqm_table(df), title="ENS interquartile mean [95% bootstrap CI]")[0])
+    iq = iqm_table(df)
+    console.print(format_frame(iq[["n", "IQM [95% CI]"]],
+                               title="ENS (MWh) interquartile mean [95% bootstrap CI]")[0])
     if len(cfg.methods) > 1:
         console.print(format_frame(format_paired(paired_comparison(df, "ens_mwh")), title="Paired ENS comparison")[0])
     console.print(f"wall time {wall:.1f} s; results in {paths['csv'].parent if 'csv' in paths else out}")
