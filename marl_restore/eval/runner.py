@@ -32,7 +32,7 @@ __all__ = ["EvalConfig", "scenario_list", "evaluate", "save_results", "TIMING_CO
 #: identifying columns of each row, in order
 KEY_COLUMNS = ("method", "feeder", "n_crews", "family", "seed", "scenario", "fingerprint")
 #: metric columns from :func:`run_episode`, in order
-METRIC_COLUMNS = ("ens_mwh", "crit_t95_min", "travel_km", "idle_h", "decisions", "replans", "violations",
+METRIC_COLUMNS = ("ens_mwh", "crit_t95_min", "travel_km", "idle_h", "decisions", "events", "replans", "violations",
                   "reroutes", "switch_ops", "repairs", "hours", "runtime_ms_per_decision",
                   "runtime_ms_per_replan", "terminated", "truncated")
 #: wall-clock columns: the only ones that differ between two runs of the same configuration
