@@ -147,15 +147,12 @@ def simulate(
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
 ) -> None:
     """Run one episode with a policy, show progress and print the metrics."""
-    from dataclasses import asdict
-
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from . import __version__
     from .envs import EnvConfig, env as make_env
     from .eval import available_policies, make_policy, run_episode
     from .hazards import FAMILIES
-    from .replay import write_episode
+    from .replay import record_episode
     from .sim import SimConfig
 
     if family not in FAMILIES:
@@ -170,22 +167,21 @@ def simulate(
         fail(str(exc))
     e = make_env(config=cfg)
     pol = make_policy(policy)
+    options = {"scenario_seed": seed, "family": family}
     with Progress(TextColumn("[bold]simulating[/]"), BarColumn(), TextColumn("{task.completed:.1f} / {task.total:.0f} h"),
                   TimeElapsedColumn(), console=err_console, transient=True) as prog:
         task = prog.add_task("sim", total=horizon_h)
-        summary = run_episode(e, pol, options={"scenario_seed": seed, "family": family, "record": record is not None},
-                              on_step=lambda t: prog.update(task, completed=t))
-    sim = e.unwrapped.sim
+        step = lambda t: prog.update(task, completed=t)  # noqa: E731
+        if record is None:
+            summary = run_episode(e, pol, options=options, on_step=step)
+        else:
+            summary, path = record_episode(e, pol, record, label=policy, options=options, on_step=step)
     sc = e.unwrapped.scenario
     console.print(f"[bold]{fd.name}[/] · {family} · seed {seed} · K={crews} · policy {policy} · "
                   f"{sc.n_damaged} damaged components")
     console.print(_metrics_table("Episode metrics", summary))
     if record is not None:
-        header = {"feeder": fd.name, "family": family, "scenario_seed": seed, "policy": policy,
-                  "library_version": __version__, "config": asdict(cfg), "fingerprint": sc.fingerprint()}
-        recs = [{"type": "decision" if r["event"] == "decision" else "event", **r} for r in sim.log]
-        write_episode(record, header, recs, summary)
-        console.print(f"  log written to {record} ({len(recs)} records)")
+        console.print(f"  episode log (events and decisions) written to {path}")
 
 
 @app.command("eval")

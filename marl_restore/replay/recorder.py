@@ -151,11 +151,11 @@ class RecordingEnv(BaseWrapper):
         return path
 
 
-def record_episode(env, policy, target, label: str, options: dict | None = None) -> tuple[dict, Path]:
+def record_episode(env, policy, target, label: str, options: dict | None = None, on_step=None) -> tuple[dict, Path]:
     """Run and record one episode of ``policy``; returns ``(metrics, path)``."""
     from ..eval.episode import run_episode
 
     rec = RecordingEnv(env, target, label)
     rec.set_explainer(policy)
-    metrics = run_episode(rec, policy, options=options)
+    metrics = run_episode(rec, policy, options=options, on_step=on_step)
     return metrics, rec.written[-1]
