@@ -77,8 +77,7 @@ class RecordingEnv(BaseWrapper):
         self.env.step(action)
         for a, r in u.rewards.items():
             self._reward_since[a] = self._reward_since.get(a, 0.0) + float(r)
-        if self._sim.done and not self._written and all(u.terminations.get(a) or u.truncations.get(a)
-                                                         for a in u.possible_agents):
+        if self._sim.done and not self._written:
             self.flush()
 
     def _decision_record(self, agent: str, action: int) -> dict:
@@ -158,4 +157,5 @@ def record_episode(env, policy, target, label: str, options: dict | None = None,
     rec = RecordingEnv(env, target, label)
     rec.set_explainer(policy)
     metrics = run_episode(rec, policy, options=options, on_step=on_step)
+    rec.flush()
     return metrics, rec.written[-1]
