@@ -184,6 +184,36 @@ def simulate(
         console.print(f"  episode log (events and decisions) written to {path}")
 
 
+@app.command()
+def train(
+    feeder: str = typer.Option("ieee13", help="feeder, or several for mixed-feeder training: ieee13,ieee123"),
+    crews: str = typer.Option("3-9", help="crew counts sampled in training: a range 3-9, a list 3,6 or one 6"),
+    family: str = typer.Option("mixed", help="mixed | hurricane | flood | combined | shifted"),
+    updates: int = typer.Option(100, min=1, help="PPO updates"),
+    out: Path = typer.Option(Path("runs/mappo"), help="run directory (config, command line, TensorBoard, checkpoints)"),
+    resume: bool = typer.Option(False, help="continue the run in --out from its last checkpoint"),
+    workers: int = typer.Option(2, min=0, help="rollout worker processes (0: in-process)"),
+    episodes_per_update: int = typer.Option(8, min=1, help="episodes collected per update"),
+    bc_warmstart_updates: int = typer.Option(0, min=0, help="behaviour-cloning iterations from greedy-value first"),
+    curriculum: bool = typer.Option(False, help="start with one family and fewer crews, then widen"),
+    eval_every: int = typer.Option(10, min=1, help="evaluate on validation seeds every N updates"),
+    eval_scenarios: int = typer.Option(8, min=1, help="validation scenarios per evaluation"),
+    seed: int = typer.Option(0, min=0, help="training seed"),
+    horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
+) -> None:
+    """Train the shared GNN policy with MAPPO; keeps the best validation checkpoint."""
+    from .train.cli import train_cli
+
+    try:
+        best = train_cli(feeder=feeder, crews=crews, family=family, updates=updates, out=out, resume=resume,
+                         workers=workers, episodes_per_update=episodes_per_update, seed=seed,
+                         bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
+                         eval_scenarios=eval_scenarios, horizon_h=horizon_h, command=" ".join(sys.argv))
+    except (ValueError, FileExistsError, FileNotFoundError) as exc:
+        fail(str(exc))
+    console.print(f"best checkpoint: {best}")
+
+
 @app.command("eval")
 def eval_cmd(
     feeder: str = typer.Option("ieee13", help="built-in feeder name or a feeder folder"),

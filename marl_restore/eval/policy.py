@@ -25,6 +25,8 @@ class Policy(Protocol):
 
 
 _REGISTRY: dict[str, Callable[..., Policy]] = {}
+#: policies registered by modules imported on first use (they load torch)
+_LAZY: dict[str, str] = {"mappo": "marl_restore.eval.mappo"}
 
 
 def register(name: str):
@@ -39,16 +41,26 @@ def register(name: str):
 
 
 def available_policies() -> tuple[str, ...]:
-    return tuple(sorted(_REGISTRY))
+    return tuple(sorted(set(_REGISTRY) | set(_LAZY)))
+
+
+def _ensure(name: str) -> None:
+    if name not in _REGISTRY and name in _LAZY:
+        import importlib
+
+        importlib.import_module(_LAZY[name])
 
 
 def policy_module(name: str) -> str:
     """The module that defines policy ``name`` (so worker processes can import and register it)."""
+    if name in _LAZY:
+        return _LAZY[name]
     cls = _REGISTRY.get(name)
     return getattr(cls, "__module__", "") if cls is not None else ""
 
 
 def make_policy(name: str, **kwargs) -> Policy:
+    _ensure(name)
     if name not in _REGISTRY:
         raise ValueError(f"unknown method {name!r}; available: {', '.join(available_policies())}")
     return _REGISTRY[name](**kwargs)

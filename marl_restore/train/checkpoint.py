@@ -1,0 +1,114 @@
+"""Checkpoints: one ``torch.save`` dict of builtins and tensors, written atomically, loaded with
+``torch.load(weights_only=True)`` and refused clearly when incompatible.
+
+Schema (``SCHEMA_VERSION`` 1): ``schema_version``, ``library_version``, ``model_config``,
+``train_config`` (plain dict), ``feeders`` (list), ``update``, ``best_metric``, ``state_dict``,
+``optimizer`` (state dict or None) and ``extra`` (dict of builtins/tensors, e.g. value-normaliser
+statistics).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+from .. import __version__
+from ..models.policy_net import RestorationPolicyNet
+
+__all__ = ["SCHEMA_VERSION", "CheckpointError", "save_checkpoint", "load_checkpoint", "load_model"]
+
+SCHEMA_VERSION = 1
+REQUIRED_KEYS = ("schema_version", "library_version", "model_config", "train_config", "feeders", "update",
+                 "best_metric", "state_dict", "optimizer", "extra")
+
+
+class CheckpointError(ValueError):
+    """A file that is not a usable marl_restore checkpoint (the message says why)."""
+
+
+def save_checkpoint(path, model: RestorationPolicyNet, optimizer: torch.optim.Optimizer | None, cfg, update: int,
+                    best_metric: float | None, extra: dict | None = None) -> Path:
+    """Write a checkpoint atomically (temp file in the same folder, then ``os.replace``).
+
+    Args:
+        cfg: a :class:`~marl_restore.train.config.TrainConfig` (stored via ``to_dict()``) or a dict.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tcfg = cfg.to_dict() if hasattr(cfg, "to_dict") else dict(cfg or {})
+    payload = {
+        "schema_version": SCHEMA_VERSION,
+        "library_version": __version__,
+        "model_config": dict(model.config()),
+        "train_config": tcfg,
+        "feeders": [str(f) for f in tcfg.get("feeders", [])],
+        "update": int(update),
+        "best_metric": None if best_metric is None else float(best_metric),
+        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "extra": dict(extra or {}),
+    }
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(payload, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_checkpoint(path) -> dict:
+    """Read and check a checkpoint (``weights_only=True``, on the CPU).
+
+    Raises:
+        FileNotFoundError: no such file.
+        CheckpointError: unreadable / not a torch file, wrong schema version or missing keys.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such checkpoint file")
+    try:
+        ck = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as exc:  # torch raises several types for corrupt / foreign files
+        raise CheckpointError(f"{path}: cannot be read as a checkpoint ({type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else ''})") from exc
+    if not isinstance(ck, dict):
+        raise CheckpointError(f"{path}: cannot be read as a checkpoint (holds a {type(ck).__name__}, "
+                              "expected a dict)")
+    version = ck.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise CheckpointError(f"{path}: checkpoint schema_version {version!r} is not supported (this is "
+                              f"marl_restore {__version__}, which reads schema_version {SCHEMA_VERSION})")
+    missing = [k for k in REQUIRED_KEYS if k not in ck]
+    if missing:
+        raise CheckpointError(f"{path}: checkpoint lacks key(s) {', '.join(missing)}")
+    return ck
+
+
+def model_from_checkpoint(ck: dict, path="checkpoint") -> RestorationPolicyNet:
+    """Build the network of a loaded checkpoint and load its weights (strictly)."""
+    try:
+        model = RestorationPolicyNet.from_config(ck["model_config"])
+    except TypeError as exc:
+        raise CheckpointError(f"{path}: model_config {ck['model_config']!r} does not fit RestorationPolicyNet "
+                              f"({exc})") from exc
+    try:
+        model.load_state_dict(ck["state_dict"], strict=True)
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()
+        raise CheckpointError(f"{path}: state_dict does not match RestorationPolicyNet("
+                              f"{ck['model_config']}): {' '.join(s.strip() for s in first[:3])}") from exc
+    return model
+
+
+def load_model(path) -> RestorationPolicyNet:
+    """The trained network of a checkpoint, in eval mode."""
+    return model_from_checkpoint(load_checkpoint(path), path).eval()

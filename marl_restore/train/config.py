@@ -1,0 +1,168 @@
+"""Training configuration (one frozen dataclass, validated by :meth:`TrainConfig.validate`)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+
+from ..envs.config import RewardWeights
+from ..hazards.families import FAMILIES
+
+__all__ = ["TrainConfig"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """MAPPO training settings.
+
+    Attributes:
+        feeders: feeders to train on (built-in names or feeder folders); several = mixed-feeder training.
+        crews: crew counts K sampled per episode, e.g. ``(3, 4, 5, 6, 7, 8, 9)``.
+        family: scenario family, or ``"mixed"`` (hurricane, flood, combined, shifted in equal shares).
+        updates: PPO updates (each: collect, then ``epochs`` passes over the batch).
+        episodes_per_update: episodes collected per update.
+        workers: rollout worker processes (0: collect in the learner process).
+        lr: Adam learning rate.
+        gamma: discount per simulated hour (the decision-to-decision discount is ``gamma ** dt_h``).
+        gae_lambda: GAE lambda.
+        clip: PPO ratio clip epsilon.
+        value_clip: clip of the (normalised) value change; 0 disables value clipping.
+        entropy_coef_start: entropy bonus at the first update.
+        entropy_coef_end: entropy bonus at the last update (linear schedule in between).
+        value_coef: weight of the value loss.
+        max_grad_norm: global gradient-norm clip.
+        epochs: passes over each batch.
+        minibatch_size: decisions per minibatch (rounded to whole chunks).
+        chunk_len: recurrent chunk length: consecutive decisions of one crew, GRU re-run from the
+            stored state at the chunk start.
+        hidden: encoder / MLP width of :class:`~marl_restore.models.RestorationPolicyNet`.
+        layers: message-passing rounds.
+        conv: ``"sage"`` or ``"gatv2"``.
+        gru_hidden: GRU state size.
+        reward: team reward weights of the environment.
+        reward_scale: rewards are multiplied by this before GAE (keeps returns about O(1)).
+        eval_every: evaluate greedily on the validation seeds every this many updates (0: never,
+            then the best checkpoint is the last one).
+        eval_scenarios: number of validation seeds (split ``"validation"``) per (feeder, K) evaluated.
+        eval_crews: crew counts evaluated (empty: the smallest, median and largest of ``crews``).
+        seed: seeds torch and the scenario sampler.
+        horizon_h: episode horizon in hours.
+        curriculum: for the first half of the updates train on the first family only (hurricane
+            when ``family="mixed"``) and the smaller half of ``crews``, then on everything.
+        bc_warmstart_updates: behaviour-cloning iterations from the ``greedy-value`` heuristic
+            before PPO (each collects ``episodes_per_update`` expert episodes and fits
+            ``epochs`` passes of cross-entropy plus the value loss); 0 disables.
+        temperature: softmax temperature of the behaviour policy during rollouts.
+    """
+
+    feeders: tuple[str, ...] = ("ieee13",)
+    crews: tuple[int, ...] = (3,)
+    family: str = "mixed"
+    updates: int = 100
+    episodes_per_update: int = 8
+    workers: int = 2
+    lr: float = 3e-4
+    gamma: float = 0.98
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    value_clip: float = 0.2
+    entropy_coef_start: float = 0.01
+    entropy_coef_end: float = 0.001
+    value_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    epochs: int = 4
+    minibatch_size: int = 256
+    chunk_len: int = 4
+    hidden: int = 64
+    layers: int = 2
+    conv: str = "sage"
+    gru_hidden: int = 128
+    reward: RewardWeights = field(default_factory=RewardWeights)
+    reward_scale: float = 0.1
+    eval_every: int = 10
+    eval_scenarios: int = 8
+    eval_crews: tuple[int, ...] = ()
+    seed: int = 0
+    horizon_h: float = 168.0
+    curriculum: bool = False
+    bc_warmstart_updates: int = 0
+    temperature: float = 1.0
+
+    # ------------------------------------------------------------------ checks
+    def validate(self) -> "TrainConfig":
+        def bad(name, why):
+            raise ValueError(f"TrainConfig.{name} = {getattr(self, name)!r}: {why}")
+
+        def is_int(v):
+            return isinstance(v, int) and not isinstance(v, bool)
+
+        if not isinstance(self.feeders, tuple) or not self.feeders or not all(isinstance(f, str) and f for f in self.feeders):
+            bad("feeders", "must be a non-empty tuple of feeder names or folders, e.g. ('ieee13',)")
+        if not isinstance(self.crews, tuple) or not self.crews or not all(is_int(k) and k >= 1 for k in self.crews):
+            bad("crews", "must be a non-empty tuple of integers >= 1, e.g. (3, 4, 5)")
+        if not isinstance(self.eval_crews, tuple) or not all(is_int(k) and k >= 1 for k in self.eval_crews):
+            bad("eval_crews", "must be a tuple of integers >= 1 (empty: derived from crews)")
+        if self.family != "mixed" and self.family not in FAMILIES:
+            bad("family", f"choose 'mixed' or one of {', '.join(FAMILIES)}")
+        for name in ("updates", "episodes_per_update", "epochs", "minibatch_size", "chunk_len", "hidden", "layers",
+                     "gru_hidden"):
+            if not is_int(getattr(self, name)) or getattr(self, name) < 1:
+                bad(name, "must be an integer >= 1")
+        for name in ("workers", "eval_every", "eval_scenarios", "bc_warmstart_updates", "seed"):
+            if not is_int(getattr(self, name)) or getattr(self, name) < 0:
+                bad(name, "must be an integer >= 0")
+        for name in ("lr", "max_grad_norm", "horizon_h", "reward_scale", "temperature"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
+                bad(name, "must be a positive number")
+        for name in ("gamma", "gae_lambda"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not 0 < v <= 1:
+                bad(name, "must be in (0, 1]")
+        for name in ("clip", "value_clip", "entropy_coef_start", "entropy_coef_end", "value_coef"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or v < 0:
+                bad(name, "must be a number >= 0")
+        if self.clip <= 0:
+            bad("clip", "must be > 0")
+        if self.conv not in ("sage", "gatv2"):
+            bad("conv", "choose 'sage' or 'gatv2'")
+        if not isinstance(self.reward, RewardWeights):
+            bad("reward", "must be a marl_restore.envs.config.RewardWeights")
+        if self.minibatch_size < self.chunk_len:
+            bad("minibatch_size", f"must be >= chunk_len ({self.chunk_len})")
+        return self
+
+    # ------------------------------------------------------------------ (de)serialisation
+    def to_dict(self) -> dict:
+        """Plain builtins (JSON- and ``torch.load(weights_only=True)``-safe)."""
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, tuple):
+                d[k] = list(v)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"TrainConfig: unknown field(s) {', '.join(unknown)}")
+        kw = dict(d)
+        for k in ("feeders", "crews", "eval_crews"):
+            if k in kw:
+                kw[k] = tuple(kw[k])
+        if isinstance(kw.get("reward"), dict):
+            kw["reward"] = RewardWeights(**kw["reward"])
+        return cls(**kw)
+
+    def resolved_eval_crews(self) -> tuple[int, ...]:
+        if self.eval_crews:
+            return self.eval_crews
+        ks = sorted(self.crews)
+        return tuple(sorted({ks[0], ks[len(ks) // 2], ks[-1]}))
+
+    def entropy_coef(self, update: int) -> float:
+        """Linear schedule from ``entropy_coef_start`` (update 1) to ``entropy_coef_end`` (last)."""
+        frac = 0.0 if self.updates <= 1 else (update - 1) / (self.updates - 1)
+        frac = min(max(frac, 0.0), 1.0)
+        return self.entropy_coef_start + frac * (self.entropy_coef_end - self.entropy_coef_start)

@@ -1,0 +1,368 @@
+"""MAPPO with parameter sharing over crews, read top to bottom (CleanRL style).
+
+Per update: collect ``episodes_per_update`` episodes in worker processes (:mod:`.rollout`),
+turn every crew's trajectory into advantages with semi-MDP GAE (:func:`.gae.compute_gae`),
+then ``epochs`` passes of minibatches of recurrent chunks (``chunk_len`` consecutive decisions of
+one crew, the GRU re-run from the stored state at the chunk start) with the clipped policy
+objective, a clipped value loss on normalised returns, an entropy bonus (linear schedule) and
+gradient clipping. Decisions whose mask allowed only HOLD (``active`` = 0) carry no policy
+gradient and no entropy term. An optional behaviour-cloning warm start fits the greedy-value
+heuristic's actions first.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.tensorboard import SummaryWriter
+
+from .. import __version__
+from ..models.graph import GraphBuilder, collate
+from ..models.policy_net import RestorationPolicyNet
+from .checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+from .config import TrainConfig
+from .gae import compute_gae
+from .rollout import RolloutPool, eval_tasks, graph_edges_for, sample_tasks
+
+__all__ = ["train", "RunningMeanStd", "RolloutBatch", "build_batch", "ppo_update", "evaluate_policy"]
+
+#: TrainConfig fields that may change when resuming a run (everything else must match)
+RESUMABLE_CHANGES = ("updates", "workers", "eval_every", "eval_scenarios", "eval_crews")
+
+
+class RunningMeanStd:
+    """Running mean / variance of returns (parallel-variance update); the critic predicts
+    ``(R - mean) / std``."""
+
+    def __init__(self, eps: float = 1e-4):
+        self.mean, self.var, self.count = 0.0, 1.0, eps
+
+    def update(self, x: np.ndarray) -> None:
+        x = np.asarray(x, np.float64)
+        if x.size == 0:
+            return
+        bm, bv, bc = float(x.mean()), float(x.var()), x.size
+        delta, tot = bm - self.mean, self.count + bc
+        self.mean += delta * bc / tot
+        self.var = (self.var * self.count + bv * bc + delta ** 2 * self.count * bc / tot) / tot
+        self.count = tot
+
+    @property
+    def std(self) -> float:
+        return math.sqrt(max(self.var, 1e-8))
+
+    def normalize(self, x):
+        return (x - self.mean) / self.std
+
+    def denormalize(self, x):
+        return x * self.std + self.mean
+
+    def state(self) -> dict:
+        return {"mean": float(self.mean), "var": float(self.var), "count": float(self.count)}
+
+    def load(self, s: dict) -> "RunningMeanStd":
+        self.mean, self.var, self.count = float(s["mean"]), float(s["var"]), float(s["count"])
+        return self
+
+
+@dataclass
+class RolloutBatch:
+    """Flat arrays over all decisions of an update, plus the recurrent chunks (index arrays)."""
+
+    graphs: list
+    actions: torch.Tensor
+    expert: torch.Tensor
+    old_logp: torch.Tensor
+    old_value: torch.Tensor  # normalised, as predicted at collection
+    h_in: torch.Tensor
+    active: torch.Tensor
+    advantages: torch.Tensor
+    returns: torch.Tensor  # unnormalised (reward-scaled) returns
+    values_real: np.ndarray
+    chunks: list
+
+    def __len__(self) -> int:
+        return len(self.graphs)
+
+
+_BUILDERS: dict = {}
+
+
+def _builder(feeder: str, K: int, env_settings: dict) -> GraphBuilder:
+    key = (feeder, K)
+    if key not in _BUILDERS:
+        _BUILDERS[key] = GraphBuilder(graph_edges_for(feeder, K, env_settings), K)
+    return _BUILDERS[key]
+
+
+def build_batch(results: list[dict], cfg: TrainConfig, vnorm: RunningMeanStd, env_settings: dict) -> RolloutBatch:
+    """GAE per crew trajectory (values de-normalised first), decision graphs, chunks."""
+    graphs, chunks, cols = [], [], {k: [] for k in ("action", "expert", "logp", "value", "h_in", "active")}
+    advs, rets, vreal = [], [], []
+    for res in results:
+        for tr in res["trajectories"]:
+            b = _builder(tr["feeder"], tr["n_crews"], env_settings)
+            start = len(graphs)
+            graphs.extend(b.build(o, tr["agent"]) for o in tr["obs"])
+            v = vnorm.denormalize(tr["value"].astype(np.float64))
+            adv, ret = compute_gae(tr["reward"], v, tr["done"], tr["dt_h"], 0.0, cfg.gamma, cfg.gae_lambda)
+            advs.append(adv), rets.append(ret), vreal.append(v)
+            for k in cols:
+                cols[k].append(tr[k])
+            T = len(tr["action"])
+            chunks.extend(np.arange(start + s, start + min(s + cfg.chunk_len, T)) for s in range(0, T, cfg.chunk_len))
+    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in cols.items()}
+    return RolloutBatch(
+        graphs=graphs, actions=torch.as_tensor(cat["action"], dtype=torch.long),
+        expert=torch.as_tensor(cat["expert"], dtype=torch.long),
+        old_logp=torch.as_tensor(cat["logp"], dtype=torch.float32),
+        old_value=torch.as_tensor(cat["value"], dtype=torch.float32),
+        h_in=torch.as_tensor(cat["h_in"], dtype=torch.float32).reshape(len(graphs), -1),
+        active=torch.as_tensor(cat["active"], dtype=torch.bool),
+        advantages=torch.as_tensor(np.concatenate(advs) if advs else np.zeros(0), dtype=torch.float32),
+        returns=torch.as_tensor(np.concatenate(rets) if rets else np.zeros(0), dtype=torch.float32),
+        values_real=np.concatenate(vreal) if vreal else np.zeros(0), chunks=chunks)
+
+
+def run_chunks(net: RestorationPolicyNet, batch: RolloutBatch, chunk_ids, actions: torch.Tensor):
+    """Re-run the GRU over chunks from their stored start states.
+
+    Returns decision indices (N,) and their log-probs, entropies and (normalised) values (N,).
+    """
+    chunks = [batch.chunks[c] for c in chunk_ids]
+    h = batch.h_in[[int(ch[0]) for ch in chunks]]
+    idx_all, logp_all, ent_all, v_all = [], [], [], []
+    for j in range(max(len(ch) for ch in chunks)):
+        alive = [i for i, ch in enumerate(chunks) if len(ch) > j]
+        idx = torch.as_tensor([int(chunks[i][j]) for i in alive])
+        alive_t = torch.as_tensor(alive)
+        data = collate([batch.graphs[int(t)] for t in idx])
+        logp, ent, v, hn = net.evaluate(data, h[alive_t], actions[idx])
+        h = h.index_copy(0, alive_t, hn)
+        idx_all.append(idx), logp_all.append(logp), ent_all.append(ent), v_all.append(v)
+    return torch.cat(idx_all), torch.cat(logp_all), torch.cat(ent_all), torch.cat(v_all)
+
+
+def ppo_update(net, optimizer, batch: RolloutBatch, cfg: TrainConfig, vnorm: RunningMeanStd, ent_coef: float,
+               rng: np.random.Generator, bc: bool = False) -> dict:
+    """``epochs`` passes of minibatches of chunks. With ``bc`` the policy loss is the
+    cross-entropy of the expert's actions (behaviour cloning) instead of the PPO objective."""
+    targets = torch.as_tensor(vnorm.normalize(batch.returns.numpy().astype(np.float64)), dtype=torch.float32)
+    chunks_per_mb = max(1, cfg.minibatch_size // cfg.chunk_len)
+    actions = batch.expert if bc else batch.actions
+    sums = {k: 0.0 for k in ("policy", "value", "entropy", "approx_kl", "clip_frac", "accuracy")}
+    n_mb = 0
+    for _ in range(cfg.epochs):
+        order = rng.permutation(len(batch.chunks))
+        for s in range(0, len(order), chunks_per_mb):
+            idx, logp, ent, v = run_chunks(net, batch, order[s:s + chunks_per_mb], actions)
+            act = batch.active[idx].float()
+            n_act = act.sum().clamp(min=1.0)
+            if bc:
+                pg_loss = -(logp * act).sum() / n_act
+                with torch.no_grad():
+                    approx_kl = clip_frac = torch.tensor(0.0)
+            else:
+                adv = batch.advantages[idx]
+                if act.sum() > 1:
+                    m = adv[act.bool()].mean()
+                    sd = adv[act.bool()].std()
+                    adv = (adv - m) / (sd + 1e-8)
+                log_ratio = logp - batch.old_logp[idx]
+                ratio = log_ratio.exp()
+                pg = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip))
+                pg_loss = (pg * act).sum() / n_act
+                with torch.no_grad():
+                    approx_kl = (((ratio - 1) - log_ratio) * act).sum() / n_act
+                    clip_frac = (((ratio - 1).abs() > cfg.clip).float() * act).sum() / n_act
+            tgt, old_v = targets[idx], batch.old_value[idx]
+            if cfg.value_clip > 0:
+                v_clip = old_v + (v - old_v).clamp(-cfg.value_clip, cfg.value_clip)
+                v_loss = 0.5 * torch.max((v - tgt) ** 2, (v_clip - tgt) ** 2).mean()
+            else:
+                v_loss = 0.5 * ((v - tgt) ** 2).mean()
+            entropy = (ent * act).sum() / n_act
+            loss = pg_loss + cfg.value_coef * v_loss - (0.0 if bc else ent_coef) * entropy
+            optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+            optimizer.step()
+            if bc:
+                with torch.no_grad():
+                    out_acc = (logp > math.log(0.5)).float()  # expert action holds most of the mass
+                    sums["accuracy"] += float((out_acc * act).sum() / n_act)
+            sums["policy"] += float(pg_loss.detach())
+            sums["value"] += float(v_loss.detach())
+            sums["entropy"] += float(entropy.detach())
+            sums["approx_kl"] += float(approx_kl)
+            sums["clip_frac"] += float(clip_frac)
+            n_mb += 1
+    out = {k: v / max(n_mb, 1) for k, v in sums.items()}
+    y, yhat = batch.returns.numpy(), batch.values_real
+    var_y = float(np.var(y)) if y.size else 0.0
+    out["explained_variance"] = float("nan") if var_y == 0 else 1.0 - float(np.var(y - yhat)) / var_y
+    return out
+
+
+def evaluate_policy(pool: RolloutPool, net, cfg: TrainConfig, env_settings: dict) -> dict:
+    """Greedy episodes on the validation seeds: mean team reward and mean ENS."""
+    res = pool.run(net, eval_tasks(cfg), env_settings, 1.0, 1.0)
+    return {"reward": float(np.mean([r["metrics"]["reward"] for r in res])),
+            "ens_mwh": float(np.mean([r["metrics"]["ens_mwh"] for r in res])),
+            "episodes": res}
+
+
+def _episode_means(results) -> dict:
+    def m(key):
+        vals = np.array([r["metrics"][key] for r in results], float)
+        vals = vals[np.isfinite(vals)]
+        return float(vals.mean()) if vals.size else float("nan")
+
+    return {"ens_mwh": m("ens_mwh"), "crit_t95_min": m("crit_t95_min"), "travel_km": m("travel_km"),
+            "reward": m("reward")}
+
+
+def _check_resume(saved: TrainConfig, cfg: TrainConfig, out: Path) -> None:
+    a, b = saved.to_dict(), cfg.to_dict()
+    diff = [k for k in a if k not in RESUMABLE_CHANGES and a[k] != b.get(k)]
+    if diff:
+        raise ValueError(f"{out}: cannot resume with a different configuration; changed: "
+                         + ", ".join(f"{k} ({a[k]!r} -> {b[k]!r})" for k in diff)
+                         + f". Only {', '.join(RESUMABLE_CHANGES)} may change on resume.")
+
+
+def _progress(enabled: bool):
+    if not enabled:
+        return None
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    return Progress(TextColumn("[bold]MAPPO"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    TimeRemainingColumn(), TextColumn("{task.fields[info]}"))
+
+
+def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True, command: str | None = None) -> Path:
+    """Train MAPPO; returns the path of the best (validation) checkpoint.
+
+    The run directory gets ``config.json``, ``command.txt``, ``tb/`` (TensorBoard), ``last.pt``
+    (every update) and ``best.pt`` (best ``eval/reward``; the latest when ``eval_every`` is 0).
+
+    Raises:
+        FileExistsError: ``out_dir`` exists and is not empty, and ``resume`` is False.
+        FileNotFoundError: ``resume`` without ``out_dir/last.pt``.
+        ValueError: an invalid config, or resuming with changed settings.
+    """
+    cfg = cfg.validate()
+    out = Path(out_dir)
+    ck = None
+    if resume:
+        last = out / "last.pt"
+        if not last.is_file():
+            raise FileNotFoundError(f"{out}: nothing to resume (no last.pt); start without resume=True")
+        ck = load_checkpoint(last)
+        _check_resume(TrainConfig.from_dict(ck["train_config"]), cfg, out)
+    elif out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out}: run directory exists and is not empty; pass resume=True (--resume) to "
+                              "continue it from last.pt, or choose a new --out")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps({"marl_restore_version": __version__, "train_config": cfg.to_dict()},
+                                                indent=2) + "\n")
+    cmd = command if command is not None else shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]])
+    with open(out / "command.txt", "a") as fh:
+        fh.write(cmd + "\n")
+
+    torch.manual_seed(cfg.seed)
+    net = RestorationPolicyNet(cfg.hidden, cfg.layers, cfg.conv, cfg.gru_hidden)
+    optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
+    vnorm = RunningMeanStd()
+    start, best = 1, -math.inf
+    if ck is not None:
+        net.load_state_dict(model_from_checkpoint(ck, out / "last.pt").state_dict())
+        optimizer.load_state_dict(ck["optimizer"])
+        vnorm.load(ck["extra"]["value_norm"])
+        start = int(ck["update"]) + 1
+        best = -math.inf if ck["best_metric"] is None else float(ck["best_metric"])
+    env_settings = {"reward": {k: float(v) for k, v in cfg.reward.__dict__.items()}, "horizon_h": float(cfg.horizon_h)}
+    tb = out / "tb"
+    writer = SummaryWriter(str(tb))
+    print(f"TensorBoard logs: {tb}  (tensorboard --logdir {tb})")
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
+    pool = RolloutPool(cfg.workers)
+    bar = _progress(progress)
+
+    def extra():
+        return {"value_norm": vnorm.state(), "reward_scale": float(cfg.reward_scale)}
+
+    try:
+        if bar is not None:
+            bar.start()
+        # ---------------------------------------------------------------- behaviour-cloning warm start
+        if ck is None and cfg.bc_warmstart_updates:
+            bt = bar.add_task("bc", total=cfg.bc_warmstart_updates, info="behaviour cloning") if bar else None
+            for i in range(1, cfg.bc_warmstart_updates + 1):
+                results = pool.run(net, sample_tasks(cfg, i, mode="expert"), env_settings, cfg.temperature,
+                                   cfg.reward_scale)
+                batch = build_batch(results, cfg, vnorm, env_settings)
+                vnorm.update(batch.returns.numpy())
+                st = ppo_update(net, optimizer, batch, cfg, vnorm, 0.0, rng, bc=True)
+                writer.add_scalar("bc/cross_entropy", st["policy"], i)
+                writer.add_scalar("bc/accuracy", st["accuracy"], i)
+                writer.add_scalar("bc/value", st["value"], i)
+                if bar is not None:
+                    bar.update(bt, advance=1, info=f"ce {st['policy']:.3f} acc {st['accuracy']:.2f}")
+        # ---------------------------------------------------------------- PPO
+        task = bar.add_task("ppo", total=cfg.updates, completed=start - 1, info="") if bar else None
+        for update in range(start, cfg.updates + 1):
+            t0 = time.perf_counter()
+            results = pool.run(net, sample_tasks(cfg, update), env_settings, cfg.temperature, cfg.reward_scale)
+            t_collect = time.perf_counter() - t0
+            batch = build_batch(results, cfg, vnorm, env_settings)
+            vnorm.update(batch.returns.numpy())
+            ent_coef = cfg.entropy_coef(update)
+            st = ppo_update(net, optimizer, batch, cfg, vnorm, ent_coef, rng)
+            t_total = time.perf_counter() - t0
+            ep = _episode_means(results)
+            n_dec = sum(r["metrics"]["decisions"] for r in results)
+            for k in ("policy", "value", "entropy", "approx_kl", "clip_frac", "explained_variance"):
+                writer.add_scalar(f"losses/{k}", st[k], update)
+            writer.add_scalar("charts/episode_ens_mwh", ep["ens_mwh"], update)
+            writer.add_scalar("charts/crit_t95_min", ep["crit_t95_min"], update)
+            writer.add_scalar("charts/travel_km", ep["travel_km"], update)
+            writer.add_scalar("charts/episode_reward", ep["reward"], update)
+            writer.add_scalar("charts/decisions_per_s", n_dec / max(t_collect, 1e-9), update)
+            writer.add_scalar("charts/updates_decisions_per_s", n_dec / max(t_total, 1e-9), update)
+            writer.add_scalar("charts/entropy_coef", ent_coef, update)
+            info = f"ENS {ep['ens_mwh']:.1f} MWh  ent {st['entropy']:.2f}  kl {st['approx_kl']:.3f}  " \
+                   f"{n_dec / max(t_collect, 1e-9):.0f} dec/s"
+            metric = None
+            if cfg.eval_every and (update % cfg.eval_every == 0 or update == cfg.updates):
+                ev = evaluate_policy(pool, net, cfg, env_settings)
+                writer.add_scalar("eval/reward", ev["reward"], update)
+                writer.add_scalar("eval/ens_mwh", ev["ens_mwh"], update)
+                metric = ev["reward"]
+                info += f"  eval ENS {ev['ens_mwh']:.1f}"
+            if metric is not None and metric > best:
+                best = metric
+                save_checkpoint(out / "best.pt", net, optimizer, cfg, update, best, extra())
+            save_checkpoint(out / "last.pt", net, optimizer, cfg, update, None if best == -math.inf else best, extra())
+            writer.flush()
+            if bar is not None:
+                bar.update(task, completed=update, info=info)
+        done = max(start - 1, cfg.updates)
+        if not (out / "last.pt").is_file():
+            save_checkpoint(out / "last.pt", net, optimizer, cfg, done, None, extra())
+        if not (out / "best.pt").is_file():  # no evaluation ran: the latest is the best we know
+            save_checkpoint(out / "best.pt", net, optimizer, cfg, done, None, extra())
+    finally:
+        if bar is not None:
+            bar.stop()
+        pool.close()
+        writer.close()
+    return out / "best.pt"

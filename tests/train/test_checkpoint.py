@@ -1,0 +1,116 @@
+import os
+
+import pytest
+import torch
+
+import marl_restore
+from marl_restore.models import RestorationPolicyNet
+from marl_restore.train import checkpoint as ckmod
+from marl_restore.train.checkpoint import SCHEMA_VERSION, CheckpointError, load_checkpoint, load_model, save_checkpoint
+from marl_restore.train.config import TrainConfig
+
+
+def _net():
+    torch.manual_seed(0)
+    return RestorationPolicyNet(hidden=8, layers=1, gru_hidden=8)
+
+
+def _save(path, net=None, **kw):
+    net = net or _net()
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    cfg = TrainConfig(feeders=("ieee13",), crews=(3,), hidden=8, layers=1, gru_hidden=8)
+    return save_checkpoint(path, net, opt, cfg, kw.get("update", 7), kw.get("best", -1.5),
+                           {"value_norm": {"mean": 1.0, "var": 4.0, "count": 10.0}}), net
+
+
+def test_round_trip(tmp_path):
+    p, net = _save(tmp_path / "a.pt")
+    ck = load_checkpoint(p)
+    assert ck["schema_version"] == SCHEMA_VERSION and ck["library_version"] == marl_restore.__version__
+    assert ck["update"] == 7 and ck["best_metric"] == -1.5 and ck["feeders"] == ["ieee13"]
+    assert ck["train_config"]["crews"] == [3] and ck["model_config"] == net.config()
+    assert ck["extra"]["value_norm"]["var"] == 4.0
+    assert "state" in ck["optimizer"]
+    back = load_model(p)
+    for k, v in net.state_dict().items():
+        assert torch.equal(v, back.state_dict()[k])
+    assert not back.training
+
+
+def test_atomic_write_keeps_old_file_on_failure(tmp_path, monkeypatch):
+    p, _ = _save(tmp_path / "a.pt", update=1)
+
+    def boom(obj, fh, *a, **k):
+        fh.write(b"partial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(ckmod.torch, "save", boom)
+    with pytest.raises(OSError, match="disk full"):
+        _save(tmp_path / "a.pt", update=2)
+    monkeypatch.undo()
+    assert load_checkpoint(p)["update"] == 1
+    assert sorted(os.listdir(tmp_path)) == ["a.pt"]  # no temp file left behind
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "nope.pt")
+
+
+@pytest.mark.parametrize("content", [b"not a checkpoint at all", b""])
+def test_corrupt_file(tmp_path, content):
+    p = tmp_path / "bad.pt"
+    p.write_bytes(content)
+    with pytest.raises(CheckpointError, match=r"bad\.pt: cannot be read as a checkpoint \("):
+        load_checkpoint(p)
+
+
+def test_truncated_file(tmp_path):
+    p, _ = _save(tmp_path / "a.pt")
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="cannot be read as a checkpoint"):
+        load_checkpoint(p)
+
+
+class Evil:  # an arbitrary pickled object: weights_only=True must refuse it
+    def __reduce__(self):
+        return (print, ("executed",))
+
+
+def test_weights_only_refuses_arbitrary_objects(tmp_path, capsys):
+    p = tmp_path / "evil.pt"
+    torch.save({"schema_version": SCHEMA_VERSION, "x": Evil()}, p)
+    with pytest.raises(CheckpointError, match="cannot be read as a checkpoint"):
+        load_checkpoint(p)
+    assert "executed" not in capsys.readouterr().out
+
+
+def test_wrong_schema_and_missing_keys(tmp_path):
+    p, _ = _save(tmp_path / "a.pt")
+    ck = torch.load(p, weights_only=True)
+    ck["schema_version"] = 99
+    torch.save(ck, tmp_path / "v99.pt")
+    with pytest.raises(CheckpointError, match="schema_version 99 is not supported"):
+        load_checkpoint(tmp_path / "v99.pt")
+    ck["schema_version"] = SCHEMA_VERSION
+    del ck["state_dict"]
+    torch.save(ck, tmp_path / "nostate.pt")
+    with pytest.raises(CheckpointError, match="lacks key.*state_dict"):
+        load_checkpoint(tmp_path / "nostate.pt")
+    torch.save([1, 2], tmp_path / "list.pt")
+    with pytest.raises(CheckpointError, match="expected a dict"):
+        load_checkpoint(tmp_path / "list.pt")
+
+
+def test_state_dict_not_matching_model(tmp_path):
+    p, _ = _save(tmp_path / "a.pt")
+    ck = torch.load(p, weights_only=True)
+    ck["model_config"]["hidden"] = 16  # weights are for hidden=8
+    torch.save(ck, tmp_path / "mismatch.pt")
+    with pytest.raises(CheckpointError, match="state_dict does not match"):
+        load_model(tmp_path / "mismatch.pt")
+    ck["model_config"] = {"hidden": 8, "bogus": 1}
+    torch.save(ck, tmp_path / "badcfg.pt")
+    with pytest.raises(CheckpointError, match="model_config"):
+        load_model(tmp_path / "badcfg.pt")

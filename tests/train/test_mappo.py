@@ -1,0 +1,122 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import marl_restore.eval.mappo  # noqa: F401  (registers "mappo")
+from marl_restore.envs.config import EnvConfig
+from marl_restore.envs.restore_env import env
+from marl_restore.eval import make_policy, run_episode
+from marl_restore.eval.policy import env_info
+from marl_restore.hazards.families import split_seeds
+from marl_restore.sim.config import SimConfig
+from marl_restore.train.checkpoint import load_checkpoint
+from marl_restore.train.config import TrainConfig
+from marl_restore.train.mappo import RunningMeanStd, train
+
+
+def _tiny(toy_feeder, **kw):
+    base = dict(feeders=(toy_feeder,), crews=(2,), family="hurricane", updates=1, episodes_per_update=2, workers=0,
+                epochs=1, minibatch_size=32, hidden=16, layers=1, gru_hidden=16, eval_every=1, eval_scenarios=1,
+                horizon_h=24.0)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def _scalars(run):
+    out: dict = {}
+    for f in sorted((run / "tb").glob("events.out.tfevents.*")):  # a resumed run adds an event file
+        ea = EventAccumulator(str(f))
+        ea.Reload()
+        for t in ea.Tags()["scalars"]:
+            out.setdefault(t, []).extend((e.step, e.value) for e in ea.Scalars(t))
+    return out
+
+
+def test_running_mean_std_matches_numpy():
+    rms, x = RunningMeanStd(eps=0.0), np.random.default_rng(0).normal(3.0, 2.0, 1000)
+    rms.update(x[:300]), rms.update(x[300:])
+    assert rms.mean == pytest.approx(x.mean()) and rms.var == pytest.approx(x.var())
+
+
+def test_run_directory_and_resume(toy_feeder, tmp_path):
+    run = tmp_path / "run"
+    best = train(_tiny(toy_feeder), run, progress=False, command="marl-restore train --updates 1")
+    assert best == run / "best.pt" and best.is_file() and (run / "last.pt").is_file()
+    assert json.loads((run / "config.json").read_text())["train_config"]["crews"] == [2]
+    assert (run / "command.txt").read_text() == "marl-restore train --updates 1\n"
+    tags = _scalars(run)
+    for t in ("losses/policy", "losses/value", "losses/entropy", "losses/approx_kl", "losses/clip_frac",
+              "losses/explained_variance", "charts/episode_ens_mwh", "charts/crit_t95_min", "charts/travel_km",
+              "charts/decisions_per_s", "eval/reward", "eval/ens_mwh"):
+        assert t in tags, t
+    assert load_checkpoint(run / "last.pt")["update"] == 1
+
+    with pytest.raises(FileExistsError, match="resume"):
+        train(_tiny(toy_feeder), run, progress=False)
+    with pytest.raises(ValueError, match="hidden"):
+        train(_tiny(toy_feeder, updates=2, hidden=32), run, resume=True, progress=False)
+
+    train(_tiny(toy_feeder, updates=2), run, resume=True, progress=False, command="again")
+    assert load_checkpoint(run / "last.pt")["update"] == 2
+    assert (run / "command.txt").read_text().splitlines() == ["marl-restore train --updates 1", "again"]
+    assert [s for s, _ in _scalars(run)["losses/policy"]] == [1, 2]
+
+
+def test_resume_without_last_refused(toy_feeder, tmp_path):
+    with pytest.raises(FileNotFoundError, match="nothing to resume"):
+        train(_tiny(toy_feeder), tmp_path / "fresh", resume=True, progress=False)
+
+
+def _mean_ens(toy_feeder, method, seeds, **kw):
+    e = env(config=EnvConfig(feeder=toy_feeder, n_crews=2, family="hurricane", sim=SimConfig(horizon_h=96.0)))
+    out = []
+    for s in seeds:
+        p = make_policy(method, **({"seed": int(s)} if method == "random" else {}), **kw)
+        out.append(run_episode(e, p, options={"scenario_seed": int(s), "family": "hurricane"}, seed=int(s))["ens_mwh"])
+    return float(np.mean(out))
+
+
+def test_smoke_mappo_beats_random(toy_feeder, tmp_path):
+    """BC warm start from greedy-value + two PPO updates beat random on six validation scenarios."""
+    cfg = TrainConfig(feeders=(toy_feeder,), crews=(2,), family="hurricane", updates=2, episodes_per_update=4,
+                      workers=0, epochs=4, minibatch_size=64, hidden=32, layers=2, gru_hidden=32, lr=1e-3,
+                      eval_every=2, eval_scenarios=6, horizon_h=96.0, bc_warmstart_updates=2, seed=0)
+    best = train(cfg, tmp_path / "smoke", progress=False)
+    seeds = split_seeds("validation", 6)
+    mappo = _mean_ens(toy_feeder, "mappo", seeds, checkpoint=str(best))
+    rand = _mean_ens(toy_feeder, "random", seeds)
+    assert mappo < rand, (mappo, rand)
+
+
+def test_mappo_policy_explain_and_act(toy_feeder, tmp_path, monkeypatch):
+    best = train(_tiny(toy_feeder), tmp_path / "r", progress=False)
+    monkeypatch.setenv("MARL_RESTORE_CHECKPOINT", str(best))
+    pol = make_policy("mappo", seed=3)  # checkpoint from the environment variable
+    e = env(config=EnvConfig(feeder=toy_feeder, n_crews=2, family="hurricane", sim=SimConfig(horizon_h=24.0)))
+    e.reset(options={"scenario_seed": 5, "family": "hurricane"})
+    pol.reset(env_info(e))
+    obs = e.observe(e.agent_selection)
+    calls = []
+    orig = pol.net.forward
+    monkeypatch.setattr(pol.net, "forward", lambda *a, **k: calls.append(1) or orig(*a, **k))
+    ex = pol.explain(obs, e.agent_selection)
+    assert ex["probs"].shape == (len(obs["action_mask"]),) and ex["probs"].sum() == pytest.approx(1.0, abs=1e-5)
+    assert (ex["probs"][obs["action_mask"] == 0] == 0).all() and np.isfinite(ex["value"])
+    a = pol.act(obs, e.agent_selection)
+    assert len(calls) == 1  # act reused the explained forward pass
+    assert a == int(np.argmax(ex["probs"])) and obs["action_mask"][a]
+    k = int(e.agent_selection.rsplit("_", 1)[1])
+    assert pol.h[k].abs().sum() > 0
+    pol.reset(env_info(e))
+    assert torch.count_nonzero(pol.h) == 0
+
+
+def test_mappo_without_checkpoint_is_clear(toy_feeder, monkeypatch):
+    monkeypatch.delenv("MARL_RESTORE_CHECKPOINT", raising=False)
+    pol = make_policy("mappo")
+    e = env(config=EnvConfig(feeder=toy_feeder, n_crews=2, family="hurricane"))
+    with pytest.raises(FileNotFoundError, match="no checkpoint for feeder 'toy6'"):
+        pol.reset(env_info(e))

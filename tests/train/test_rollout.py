@@ -1,0 +1,54 @@
+import numpy as np
+import torch
+
+from marl_restore.models import RestorationPolicyNet
+from marl_restore.train.config import TrainConfig
+from marl_restore.train.rollout import EpisodeTask, RolloutPool, eval_tasks, sample_tasks
+
+ENV = {"reward": {"ens_per_mwh": 1.0, "travel_per_km": 0.01, "idle_per_crew_h": 0.01, "violation": 10.0,
+                  "crit_restored": 1.0}, "horizon_h": 48.0}
+
+
+def _net():
+    torch.manual_seed(0)
+    return RestorationPolicyNet(hidden=16, layers=1, gru_hidden=16)
+
+
+def test_trajectories_per_crew(toy_feeder):
+    task = EpisodeTask(toy_feeder, 2, "hurricane", 1_000_003, 5)
+    res = RolloutPool(0).run(_net(), [task], ENV)[0]
+    trajs = res["trajectories"]
+    assert sorted(t["agent"] for t in trajs) == [0, 1]
+    total = 0.0
+    for tr in trajs:
+        T = len(tr["action"])
+        assert T == len(tr["obs"]) == len(tr["reward"]) == len(tr["dt_h"]) == tr["h_in"].shape[0]
+        assert tr["done"][-1] == 1.0 and not tr["done"][:-1].any()  # one episode: done only at its end
+        assert (tr["dt_h"] >= 0).all()
+        np.testing.assert_array_equal(tr["h_in"][0], 0.0)  # GRU state starts at zero
+        hold_only = np.array([np.count_nonzero(o["action_mask"]) == 1 for o in tr["obs"]])
+        np.testing.assert_array_equal(tr["active"], ~hold_only)
+        total = max(total, tr["reward"].sum())
+    # each crew's rewards are the team reward accrued after its first decision: bounded by the episode total
+    assert total <= 1e-6 or total >= res["metrics"]["reward"] - 1e-6
+    assert res["metrics"]["decisions"] == sum(len(t["action"]) for t in trajs)
+
+
+def test_tasks_are_seeded_and_in_split():
+    cfg = TrainConfig(feeders=("a", "b"), crews=(2, 3), family="mixed", episodes_per_update=6)
+    a, b = sample_tasks(cfg, 3), sample_tasks(cfg, 3)
+    assert a == b and a != sample_tasks(cfg, 4)
+    assert all(0 <= t.scenario_seed < 1_000_000 for t in a)
+    ev = eval_tasks(TrainConfig(crews=(3, 4, 5), eval_scenarios=4))
+    assert len(ev) == 12 and {t.scenario_seed for t in ev} == {1_000_000, 1_000_001, 1_000_002, 1_000_003}
+    assert {t.family for t in ev} == {"hurricane", "flood", "combined", "shifted"}
+
+
+def test_worker_process_matches_in_process(toy_feeder):
+    tasks = [EpisodeTask(toy_feeder, 2, "hurricane", 1_000_001, 9), EpisodeTask(toy_feeder, 2, "hurricane", 17, 3)]
+    local = RolloutPool(0).run(_net(), tasks, ENV)
+    with RolloutPool(1) as pool:
+        remote = pool.run(_net(), tasks, ENV)
+    for a, b in zip(local, remote):
+        assert a["metrics"] == b["metrics"]
+        np.testing.assert_array_equal(a["trajectories"][0]["action"], b["trajectories"][0]["action"])
