@@ -200,6 +200,7 @@ def train(
     eval_scenarios: int = typer.Option(8, min=1, help="validation scenarios per evaluation"),
     seed: int = typer.Option(0, min=0, help="training seed"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
+    init_from: Optional[Path] = typer.Option(None, help="start from this checkpoint's weights (fine-tuning)"),
 ) -> None:
     """Train the shared GNN policy with MAPPO; keeps the best validation checkpoint."""
     from .train.cli import train_cli
@@ -208,7 +209,8 @@ def train(
         best = train_cli(feeder=feeder, crews=crews, family=family, updates=updates, out=out, resume=resume,
                          workers=workers, episodes_per_update=episodes_per_update, seed=seed,
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
-                         eval_scenarios=eval_scenarios, horizon_h=horizon_h, command=" ".join(sys.argv))
+                         eval_scenarios=eval_scenarios, horizon_h=horizon_h, command=" ".join(sys.argv),
+                         init_from=str(init_from) if init_from else None)
     except (ValueError, FileExistsError, FileNotFoundError) as exc:
         fail(str(exc))
     console.print(f"best checkpoint: {best}")

@@ -41,7 +41,7 @@ def train_cli(feeder: str = "ieee13", crews: str = "3", family: str = "mixed", u
               out: str | Path = "runs/mappo", resume: bool = False, workers: int = 2,
               episodes_per_update: int = 8, seed: int = 0, bc_warmstart_updates: int = 0, curriculum: bool = False,
               eval_every: int = 10, eval_scenarios: int = 8, horizon_h: float = 168.0, progress: bool = True,
-              command: str | None = None, **overrides) -> Path:
+              command: str | None = None, init_from: str | None = None, **overrides) -> Path:
     """Build a :class:`TrainConfig` from command-line strings and train; returns the best checkpoint.
 
     ``overrides`` are further :class:`TrainConfig` fields (``lr=1e-4``, ``hidden=128``, ...).
@@ -52,4 +52,4 @@ def train_cli(feeder: str = "ieee13", crews: str = "3", family: str = "mixed", u
                       eval_scenarios=eval_scenarios, horizon_h=horizon_h, **overrides).validate()
     from .mappo import train  # keeps `marl-restore --help` free of torch imports
 
-    return train(cfg, out, resume=resume, progress=progress, command=command)
+    return train(cfg, out, resume=resume, progress=progress, command=command, init_from=init_from)

@@ -248,8 +248,12 @@ def _progress(enabled: bool):
                     TimeRemainingColumn(), TextColumn("{task.fields[info]}"))
 
 
-def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True, command: str | None = None) -> Path:
+def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True, command: str | None = None,
+          init_from: str | Path | None = None) -> Path:
     """Train MAPPO; returns the path of the best (validation) checkpoint.
+
+    ``init_from`` starts a new run from the weights (and value normaliser) of another checkpoint,
+    e.g. to fine-tune a policy trained on one feeder on another.
 
     The run directory gets ``config.json``, ``command.txt``, ``tb/`` (TensorBoard), ``last.pt``
     (every update) and ``best.pt`` (best ``eval/reward``; the latest when ``eval_every`` is 0).
@@ -283,6 +287,14 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
     vnorm = RunningMeanStd()
     start, best = 1, -math.inf
+    if init_from is not None and ck is None:
+        src = load_checkpoint(init_from)
+        src_net = model_from_checkpoint(src, init_from)
+        if src_net.config() != net.config():
+            raise ValueError(f"{init_from}: model config {src_net.config()} differs from this run's {net.config()}")
+        net.load_state_dict(src_net.state_dict())
+        if "value_norm" in src.get("extra", {}):
+            vnorm.load(src["extra"]["value_norm"])
     if ck is not None:
         net.load_state_dict(model_from_checkpoint(ck, out / "last.pt").state_dict())
         optimizer.load_state_dict(ck["optimizer"])

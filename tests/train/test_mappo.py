@@ -120,3 +120,18 @@ def test_mappo_without_checkpoint_is_clear(toy_feeder, monkeypatch):
     e = env(config=EnvConfig(feeder=toy_feeder, n_crews=2, family="hurricane"))
     with pytest.raises(FileNotFoundError, match="no checkpoint for feeder 'toy6'"):
         pol.reset(env_info(e))
+
+
+def test_init_from_starts_a_new_run_from_weights(toy_feeder, tmp_path):
+    """Fine-tuning: a new run initialised from another checkpoint starts from its weights."""
+    from marl_restore.train.checkpoint import load_model
+
+    src_best = train(_tiny(toy_feeder, updates=1), tmp_path / "src", progress=False)
+    src = tmp_path / "src" / "last.pt"
+    # zero learning rate: the fine-tuned weights must equal the source weights exactly
+    train(_tiny(toy_feeder, updates=1, lr=1e-12), tmp_path / "ft", progress=False, init_from=src)
+    a, b = load_model(src).state_dict(), load_model(tmp_path / "ft" / "last.pt").state_dict()
+    assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
+    with pytest.raises(ValueError, match="model config"):
+        train(_tiny(toy_feeder, updates=1, hidden=32), tmp_path / "bad", progress=False, init_from=src)
+    assert src_best.is_file()
