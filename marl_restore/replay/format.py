@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Iterable
+
+from .._atomic import atomic_open
 
 __all__ = ["FORMAT", "VERSION", "ReplayFormatError", "write_episode", "read_episode"]
 
@@ -40,19 +40,11 @@ def _clean(obj):
 def write_episode(path: str | Path, header: dict, records: Iterable[dict], summary: dict) -> Path:
     """Write header, records and summary to ``path`` atomically (temp file, then rename)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(json.dumps(_clean({"format": FORMAT, "version": VERSION, **header})) + "\n")
-            for rec in records:
-                fh.write(json.dumps(_clean(rec)) + "\n")
-            fh.write(json.dumps(_clean({"type": "summary", **summary})) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "w", encoding="utf-8") as fh:
+        fh.write(json.dumps(_clean({"format": FORMAT, "version": VERSION, **header})) + "\n")
+        for rec in records:
+            fh.write(json.dumps(_clean(rec)) + "\n")
+        fh.write(json.dumps(_clean({"type": "summary", **summary})) + "\n")
     return path
 
 

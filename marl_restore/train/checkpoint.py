@@ -9,13 +9,12 @@ statistics).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 
 from .. import __version__
+from .._atomic import atomic_open
 from ..models.policy_net import RestorationPolicyNet
 
 __all__ = ["SCHEMA_VERSION", "CheckpointError", "save_checkpoint", "load_checkpoint", "load_model"]
@@ -51,17 +50,8 @@ def save_checkpoint(path, model: RestorationPolicyNet, optimizer: torch.optim.Op
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "extra": dict(extra or {}),
     }
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(payload, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "wb") as fh:
+        torch.save(payload, fh)
     return path
 
 
