@@ -24,6 +24,7 @@ def atomic_open(path: str | Path, mode: str = "w", encoding: str | None = None):
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a finished file gets ordinary permissions
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
