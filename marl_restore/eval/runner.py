@@ -204,6 +204,8 @@ def _run_task(env_cfg: EnvConfig, method: str, index: int, seed: int, family: st
 def _run_chunk(env_cfg: EnvConfig, tasks: list, record_dir: str | None,
                modules: tuple[str, ...] = ()) -> list[dict]:
     _load_policy_modules(modules)
+    if "torch" in sys.modules:  # small graphs: extra intra-op threads only oversubscribe the cores
+        sys.modules["torch"].set_num_threads(1)
     return [_run_task(env_cfg, m, i, s, f, record_dir) for (m, i, s, f) in tasks]
 
 
