@@ -12,7 +12,7 @@ fixed-shape float32 arrays (feature order in ``FEATURES``):
 * ``road`` (n_road_nodes, 3): x, y (/ territory), crews at the node (/ K).
 * ``road_edge`` (n_road_segments, 3): open, length (km), arterial.
 * ``switch`` (n_switches, 4): closed, operable now, claimed, travel time from this crew (h / 10).
-* ``crew`` (K, 22): x, y (/ territory), status one-hot (7), repair skills per class, remaining
+* ``crew`` (K, 21): x, y (/ territory), status one-hot (7), repair skills per class, remaining
   shift (h / 12), on shift, this crew, time to the end of the current task (h / 12), due now.
 * ``crew_node`` (K,): road node index of each crew (for crew-at-road edges).
 * ``global`` (11,): t / horizon, unserved share, unserved MW, critical loads out (share),
@@ -201,7 +201,6 @@ class ObservationBuilder:
     def state(self) -> np.ndarray:
         sim = self.sim
         net = sim.net
-        comps = self.feeder.components
         bus = self.bus_static.copy()
         bus[:, 0] = net.state()[0]
         rep = np.nan_to_num(sim.scenario.repair_h, nan=0.0) / 12.0
@@ -210,7 +209,6 @@ class ObservationBuilder:
         if sim.layout.n_switches:
             sw[:, 0] = net.switch_closed
             sw[:, 1] = sim.switch_claim >= 0
-        del comps
         parts = [bus.ravel(), comp.astype(np.float32).ravel(), self._crew_block(None).ravel(), sw.ravel(),
                  self._global()]
         return np.concatenate(parts).astype(np.float32)

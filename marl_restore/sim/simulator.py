@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..grid.components import CLASS_TABLE
 from .config import SimConfig
 from .crews import ActionLayout, CrewStatus, TaskKind, Trip
 from .events import Event, EventKind, EventQueue
@@ -51,14 +52,10 @@ class Simulator:
         self.K = cfg.n_crews
         self.roads = feeder.roads
         self.depot_of = np.arange(self.K) % len(feeder.depots)
-        n_cls = int(comps.cls.max()) + 1 if comps.n else 1
-        from ..grid.components import CLASS_TABLE
-
         self.skills = np.ones((self.K, len(CLASS_TABLE)), bool)
         if cfg.n_switching_crews:
             self.skills[self.K - cfg.n_switching_crews:] = False
         self.can_repair = self.skills[:, comps.cls] if comps.n else np.zeros((self.K, 0), bool)
-        del n_cls
         self.comp_node = self.roads.component_node
         self.comp_leg = self.roads.component_leg_km
         sw_comp = {int(s): c for c, s in enumerate(feeder.topology.comp_switch) if s >= 0}
