@@ -82,8 +82,7 @@ class RestorationParallelEnv(ParallelEnv):
                     sim.apply(k, a)  # the simulator counts the violation and acts as HOLD
                     self.aec._last_decision_h[agent] = float(sim.t)
                 else:
-                    sim.metrics.violations += 1
-                    sim._accrual.violations += 1
+                    sim.count_violation(k, a)
                 continue
             if k not in due:
                 continue  # HOLD for a crew that is not due: nothing to do

@@ -238,9 +238,7 @@ class Simulator:
         self.metrics.decisions += 1
         self.metrics.decision_times.add(self.t)
         if not m[a]:
-            self.metrics.violations += 1
-            self._accrual.violations += 1
-            self._log("violation", crew=k, action=a, meaning=self.describe(a))
+            self.count_violation(k, a)
             a = L.hold
         kind, i = L.decode(a)
         self._log("decision", crew=k, action=a, meaning=self.describe(a), feasible=int(m.sum()))
@@ -260,6 +258,13 @@ class Simulator:
         else:
             home = self.depot_of[k]
             self._start_trip(k, TaskKind.RETURN, int(home), int(self.depot_node[home]), float(self.depot_leg[home]))
+
+    def count_violation(self, k: int, a: int) -> None:
+        """Record a masked action taken by crew ``k`` (it acts as HOLD)."""
+        self.metrics.violations += 1
+        self._accrual.violations += 1
+        self._log("violation", crew=k, action=int(a), meaning=self.describe(a) if 0 <= a < self.layout.n_actions
+                  else "out of range")
 
     def _release(self, k: int) -> None:
         """Drop crew ``k``'s current claim (a diverted trip) and credit the km already driven."""
