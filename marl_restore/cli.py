@@ -120,6 +120,17 @@ def scenario(
         console.print(f"  map written to {plot_scenario(fd, sc, plot)}")
 
 
+def _use_checkpoint(path: Optional[Path]) -> None:
+    """Point the mappo policy (here and in worker processes) at a checkpoint file."""
+    if path is None:
+        return
+    if not path.is_file():
+        fail(f"checkpoint {path} does not exist")
+    import os
+
+    os.environ["MARL_RESTORE_CHECKPOINT"] = str(path.resolve())
+
+
 def _metrics_table(title: str, summary: dict) -> Table:
     t = Table(title=title)
     t.add_column("metric")
@@ -145,6 +156,7 @@ def simulate(
     policy: str = typer.Option("random", help="policy name (random, hold, ...)"),
     record: Optional[Path] = typer.Option(None, help="write the event and decision log to this .jsonl file"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
+    checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for --policy mappo (default: the shipped one)"),
 ) -> None:
     """Run one episode with a policy, show progress and print the metrics."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -166,6 +178,7 @@ def simulate(
     except ValueError as exc:
         fail(str(exc))
     e = make_env(config=cfg)
+    _use_checkpoint(checkpoint)
     pol = make_policy(policy)
     options = {"scenario_seed": seed, "family": family}
     with Progress(TextColumn("[bold]simulating[/]"), BarColumn(), TextColumn("{task.completed:.1f} / {task.total:.0f} h"),
@@ -228,6 +241,7 @@ def eval_cmd(
     out: Path = typer.Option(Path("runs/eval"), help="folder for results.csv, run.json, tables and plots"),
     record_dir: Optional[Path] = typer.Option(None, help="record every episode as a replay file in this folder"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
+    checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for the mappo method (default: the shipped one)"),
 ) -> None:
     """Run every method on exactly the same scenarios and report Table II-style statistics."""
     import time
@@ -243,6 +257,7 @@ def eval_cmd(
         cfg.validate()
     except ValueError as exc:
         fail(str(exc))
+    _use_checkpoint(checkpoint)
     t0 = time.perf_counter()
     df = evaluate(cfg, progress=True)
     wall = time.perf_counter() - t0

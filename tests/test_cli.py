@@ -75,3 +75,16 @@ def test_eval_bad_inputs():
     assert r.exit_code == 2 and "oracle" in r.output
     r = runner.invoke(app, ["eval", "--split", "holdout"])
     assert r.exit_code == 2 and "split" in r.output
+
+
+def test_checkpoint_option(tmp_path, monkeypatch):
+    monkeypatch.setenv("MARL_RESTORE_CHECKPOINT", "")  # restored at teardown: the CLI sets it for workers
+    r = runner.invoke(app, ["simulate", "--policy", "mappo", "--checkpoint", str(tmp_path / "none.pt")])
+    assert r.exit_code == 2 and "does not exist" in r.output
+    from marl_restore.eval.mappo import pretrained_path
+
+    ck = pretrained_path("ieee13")
+    r = runner.invoke(app, ["simulate", "--feeder", "ieee13", "--crews", "3", "--family", "flood", "--seed", "1",
+                            "--policy", "mappo", "--checkpoint", str(ck), "--horizon-h", "48"])
+    assert r.exit_code == 0, r.output
+    assert "ENS (MWh)" in r.output
