@@ -105,25 +105,17 @@ class ObservationBuilder:
                 + self.shapes["switch"][0] * 2 + self.shapes["global"][0])
 
     # ------------------------------------------------------------------ shared pieces
-    def _crew_xy(self) -> np.ndarray:
-        sim = self.sim
-        xy = sim.roads.xy_km[sim.node].copy()
-        for k in range(sim.K):
-            trip = sim.trips[k]
-            if trip is not None and sim.status[k] in (CrewStatus.TRAVEL, CrewStatus.RETURNING):
-                node, _, _, _ = trip.position(sim.t)
-                xy[k] = sim.roads.xy_km[node]
-        return xy
-
     def crew_nodes(self) -> np.ndarray:
+        """Road node of each crew (the next node on its path while driving)."""
         sim = self.sim
         return np.array([sim.origin(k)[0] for k in range(sim.K)], dtype=np.int64)
 
-    def _crew_block(self, k_self: int | None) -> np.ndarray:
+    def _crew_block(self, k_self: int | None, nodes: np.ndarray | None = None) -> np.ndarray:
         sim = self.sim
         K = sim.K
         out = np.zeros(self.shapes["crew"], np.float32)
-        out[:, :2] = self._crew_xy() / self.across
+        nodes = self.crew_nodes() if nodes is None else nodes
+        out[:, :2] = sim.roads.xy_km[nodes] / self.across
         out[np.arange(K), 2 + sim.status] = 1.0
         o = 2 + N_STATUS
         out[:, o:o + N_CLS] = self.skills
@@ -195,7 +187,7 @@ class ObservationBuilder:
             t_sw = t_comp[sim.switch_comp]
             sw[:, 3] = np.where(np.isfinite(t_sw), t_sw / 10.0, UNREACHABLE_10H)
         obs = {"bus": bus, "component": comp, "road": road, "road_edge": edge, "switch": sw,
-               "crew": self._crew_block(k), "crew_node": nodes.astype(np.float32), "global": self._global()}
+               "crew": self._crew_block(k, nodes), "crew_node": nodes.astype(np.float32), "global": self._global()}
         return {"observation": obs, "action_mask": sim.mask(k)}
 
     def state(self) -> np.ndarray:

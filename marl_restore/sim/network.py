@@ -40,6 +40,7 @@ class NetworkState:
         self._state = None
         self._value_cache: tuple[int, np.ndarray] | None = None
         self._switch_cache: tuple[int, np.ndarray] | None = None
+        self._isolated_cache: tuple[int, np.ndarray] | None = None
         self.total_kw = float(self.topo.load_kw.sum())
 
     def reset(self, damaged: np.ndarray, known: np.ndarray) -> None:
@@ -71,11 +72,17 @@ class NetworkState:
         return sec_on[sections]
 
     def component_isolated(self) -> np.ndarray:
-        """Per component: its section is de-energized (service transformers: always isolated)."""
+        """Per component: its section is de-energized (service transformers: always isolated).
+
+        Cached per network version: every mask asks for it.
+        """
+        if self._isolated_cache is not None and self._isolated_cache[0] == self.version:
+            return self._isolated_cache[1]
         sec = self.topo.comp_section
         out = np.ones(len(sec), bool)
         inner = sec >= 0
         out[inner] = ~self.section_energized(sec[inner])
+        self._isolated_cache = (self.version, out)
         return out
 
     # ------------------------------------------------------------------ changes
