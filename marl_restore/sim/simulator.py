@@ -285,13 +285,18 @@ class Simulator:
                 self.switch_claim[target] = -1
             self._become_idle(k, o_node, 0.0)
             return
-        eff, real, segs = self.router.path_profile(nodes)
-        speed = self.config.crew_speed_kmph / self.rho()
-        self.trips[k] = Trip(kind, target, node, self.t, nodes, eff, real, segs, pre, leg_km, speed)
-        self.version[k] += 1
         self.task[k] = kind
         self.target[k] = target
         self.status[k] = RETURNING if kind == TaskKind.RETURN else TRAVEL
+        self._drive(k, kind, target, node, nodes, pre, leg_km)
+
+    def _drive(self, k: int, kind: TaskKind, target: int, node: int, nodes: list[int], pre_km: float,
+               leg_km: float) -> None:
+        """Put crew ``k`` on the road path ``nodes`` now and schedule its arrival."""
+        eff, real, segs = self.router.path_profile(nodes)
+        speed = self.config.crew_speed_kmph / self.rho()
+        self.trips[k] = Trip(kind, target, node, self.t, nodes, eff, real, segs, pre_km, leg_km, speed)
+        self.version[k] += 1
         self.task_end_h[k] = self.t + self.trips[k].duration_h
         self._push(EventKind.TRAVEL_END, self.task_end_h[k], k, target)
 
@@ -520,10 +525,4 @@ class Simulator:
                 self._credit_travel(k, rem)
                 self._become_idle(k, node, 0.0)
                 continue
-            eff, real, segs = self.router.path_profile(nodes)
-            speed = self.config.crew_speed_kmph / self.rho()
-            self.trips[k] = Trip(trip.kind, trip.target, trip.target_node, self.t, nodes, eff, real, segs, rem,
-                                 trip.post_km, speed)
-            self.version[k] += 1
-            self.task_end_h[k] = self.t + self.trips[k].duration_h
-            self._push(EventKind.TRAVEL_END, self.task_end_h[k], k, trip.target)
+            self._drive(k, trip.kind, trip.target, trip.target_node, nodes, rem, trip.post_km)
