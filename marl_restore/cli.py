@@ -207,7 +207,10 @@ def train(
     resume: bool = typer.Option(False, help="continue the run in --out from its last checkpoint"),
     workers: int = typer.Option(2, min=0, help="rollout worker processes (0: in-process)"),
     episodes_per_update: int = typer.Option(8, min=1, help="episodes collected per update"),
-    bc_warmstart_updates: int = typer.Option(0, min=0, help="behaviour-cloning iterations from greedy-value first"),
+    bc_warmstart_updates: int = typer.Option(0, min=0, help="behaviour-cloning iterations from --expert first"),
+    expert: str = typer.Option("switch-greedy", help="heuristic imitated by the warm start: switch-greedy | greedy-value | travel-aware"),
+    lr: float = typer.Option(3e-4, help="Adam learning rate"),
+    entropy_coef: float = typer.Option(0.01, min=0.0, help="entropy bonus at the first update (decays to a tenth)"),
     curriculum: bool = typer.Option(False, help="start with one family and fewer crews, then widen"),
     eval_every: int = typer.Option(10, min=1, help="evaluate on validation seeds every N updates"),
     eval_scenarios: int = typer.Option(8, min=1, help="validation scenarios per evaluation"),
@@ -223,7 +226,8 @@ def train(
                          workers=workers, episodes_per_update=episodes_per_update, seed=seed,
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
                          eval_scenarios=eval_scenarios, horizon_h=horizon_h, command=" ".join(sys.argv),
-                         init_from=str(init_from) if init_from else None)
+                         init_from=str(init_from) if init_from else None, expert=expert, lr=lr,
+                         entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0)
     except (ValueError, FileExistsError, FileNotFoundError) as exc:
         fail(str(exc))
     console.print(f"best checkpoint: {best}")

@@ -11,7 +11,9 @@ fixed-shape float32 arrays (feature order in ``FEATURES``):
   crew, claimed by this crew, load blocked behind it (MW) and the class one-hot.
 * ``road`` (n_road_nodes, 3): x, y (/ territory), crews at the node (/ K).
 * ``road_edge`` (n_road_segments, 3): open, length (km), arterial.
-* ``switch`` (n_switches, 4): closed, operable now, claimed, travel time from this crew (h / 10).
+* ``switch`` (n_switches, 7): closed, operable now, claimed, travel time from this crew (h / 10),
+  MW served gained by operating it now under the known damage (its critical part), and the gain
+  of opening it and then closing a tie into the isolated part (two-step lookahead).
 * ``crew`` (K, 21): x, y (/ territory), status one-hot (7), repair skills per class, remaining
   shift (h / 12), on shift, this crew, time to the end of the current task (h / 12), due now.
 * ``crew_node`` (K,): road node index of each crew (for crew-at-road edges).
@@ -41,7 +43,7 @@ FEATURES = {
                   "claimed_other", "claimed_self", "blocked_mw") + tuple(f"cls_{c.name}" for c in CLASS_TABLE),
     "road": ("x", "y", "crews"),
     "road_edge": ("open", "length_km", "arterial"),
-    "switch": ("closed", "operable", "claimed", "travel_10h"),
+    "switch": ("closed", "operable", "claimed", "travel_10h", "gain_mw", "gain_critical_mw", "gain_two_step_mw"),
     "crew": ("x", "y") + tuple(f"status_{s.name.lower()}" for s in CrewStatus) + tuple(
         f"skill_{c.name}" for c in CLASS_TABLE) + ("remaining_shift_12h", "on_shift", "self", "task_left_12h", "due"),
     "global": ("t_frac", "unserved_share", "unserved_mw", "crit_out_share", "known_damage_share", "tickets_share",
@@ -186,6 +188,7 @@ class ObservationBuilder:
             sw[:, 2] = sim.switch_claim >= 0
             t_sw = t_comp[sim.switch_comp]
             sw[:, 3] = np.where(np.isfinite(t_sw), t_sw / 10.0, UNREACHABLE_10H)
+            sw[:, 4:7] = net.switch_gain_kw() / 1000.0
         obs = {"bus": bus, "component": comp, "road": road, "road_edge": edge, "switch": sw,
                "crew": self._crew_block(k, nodes), "crew_node": nodes.astype(np.float32), "global": self._global()}
         return {"observation": obs, "action_mask": sim.mask(k)}

@@ -10,7 +10,14 @@
     must pay for themselves, and halved for components that another on-shift crew is closer to,
     which keeps each crew working in its own area.
 
-Both return HOLD when no repair is feasible (switching is left to learned policies and the MILP).
+``switch-greedy``
+    ``greedy-value`` plus switching: a feasible switch operation is scored like a repair, by the
+    MW it restores under the known damage (critical MW weighted the same way) per hour of travel
+    plus operation; opening a switch that only pays off once a tie is closed behind it (isolate a
+    fault, then back-feed) counts ``lookahead_weight`` of that two-step gain. The crew takes the
+    best of repairs and switch operations.
+
+``greedy-value`` and ``travel-aware`` return HOLD when no repair is feasible: they never switch.
 """
 
 from __future__ import annotations
@@ -20,10 +27,11 @@ import numpy as np
 from ..envs.observation import FEATURES
 from .policy import register
 
-__all__ = ["GreedyValuePolicy", "TravelAwarePolicy", "value_rate"]
+__all__ = ["GreedyValuePolicy", "TravelAwarePolicy", "SwitchGreedyPolicy", "value_rate", "switch_rate"]
 
 _C = {name: i for i, name in enumerate(FEATURES["component"])}
 _K = {name: i for i, name in enumerate(FEATURES["crew"])}
+_S = {name: i for i, name in enumerate(FEATURES["switch"])}
 
 
 def value_rate(comp: np.ndarray, critical_weight: float = 2.0, blocked_weight: float = 0.1) -> np.ndarray:
@@ -32,6 +40,15 @@ def value_rate(comp: np.ndarray, critical_weight: float = 2.0, blocked_weight: f
     value = value * (1.0 + critical_weight * comp[:, _C["critical"]])
     hours = comp[:, _C["travel_10h"]] * 10.0 + comp[:, _C["est_repair_12h"]] * 12.0
     return value / np.maximum(hours, 1e-3)
+
+
+def switch_rate(sw: np.ndarray, switch_op_h: float, critical_weight: float = 2.0,
+                lookahead_weight: float = 0.5) -> np.ndarray:
+    """MW restored per hour of (travel + operation) for every switch row (two-step gains discounted)."""
+    now = sw[:, _S["gain_mw"]] + critical_weight * sw[:, _S["gain_critical_mw"]]
+    two = lookahead_weight * sw[:, _S["gain_two_step_mw"]]
+    hours = sw[:, _S["travel_10h"]] * 10.0 + switch_op_h
+    return np.maximum(now, two) / np.maximum(hours, 1e-3)
 
 
 @register("greedy-value")
@@ -88,3 +105,30 @@ class TravelAwarePolicy(GreedyValuePolicy):
             closer = d[:, others].min(axis=1) < d[:, me]
             s = np.where(closer, s * self.area_penalty, s)
         return s
+
+
+@register("switch-greedy")
+class SwitchGreedyPolicy(GreedyValuePolicy):
+    """``greedy-value`` that also operates switches when that restores more per hour."""
+
+    def __init__(self, critical_weight: float = 2.0, blocked_weight: float = 0.1, lookahead_weight: float = 0.5):
+        super().__init__(critical_weight, blocked_weight)
+        self.lookahead_weight = lookahead_weight
+
+    def reset(self, env_info: dict) -> None:
+        super().reset(env_info)
+        self.n_s = env_info["n_switches"]
+        self.switch_op_h = float(env_info["switch_op_h"])
+
+    def act(self, observation: dict, agent: str) -> int:
+        mask = observation["action_mask"].astype(bool)
+        s = np.full(self.hold, -np.inf)
+        s[: self.n_c] = np.where(mask[: self.n_c], self.scores(observation, agent), -np.inf)
+        if self.n_s:
+            sw = observation["observation"]["switch"]
+            r = switch_rate(sw, self.switch_op_h, self.critical_weight, self.lookahead_weight)
+            s[self.n_c:] = np.where(mask[self.n_c:self.hold] & (r > 0), r, -np.inf)
+        if not np.isfinite(s).any():
+            return self.hold
+        return int(np.argmax(s))
+

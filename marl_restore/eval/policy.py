@@ -82,6 +82,7 @@ def env_info(env) -> dict:
         "road_xy_km": u.feeder.roads.xy_km,
         "component_road_node": u.feeder.roads.component_node,
         "territory_across_km": u.feeder.settings.territory_across_km,
+        "switch_op_h": u.sim.config.switch_op_h,
     }
 
 

@@ -51,13 +51,13 @@ class CrewActor(nn.Module):
     * (crew, component): :class:`PairScorer` over [crew context, component embedding, the
       component's travel_10h, est_repair_12h, value_mw, critical, reachable].
     * (crew, switch): a second :class:`PairScorer` over [crew context, embedding of the switch's
-      component, the switch features (closed, operable, claimed, travel_10h)].
+      component, the switch features (closed, operable, claimed, travel_10h and the gains of operating it)].
     * HOLD, RETURN: an MLP on the crew context.
 
     The crew context is ``[acting crew embedding (H), its GRU state (G)]``.
 
     Shapes: ``ctx`` (B, H + G); ``comp_emb`` (N_c, H), ``comp_x`` (N_c, 21), ``comp_batch`` (N_c,);
-    ``sw_emb`` (N_s, H), ``sw_x`` (N_s, 4), ``sw_batch`` (N_s,) -> ``comp_logits`` (N_c,),
+    ``sw_emb`` (N_s, H), ``sw_x`` (N_s, 7), ``sw_batch`` (N_s,) -> ``comp_logits`` (N_c,),
     ``sw_logits`` (N_s,), ``special`` (B, 2).
     """
 

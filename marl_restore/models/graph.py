@@ -7,7 +7,7 @@ Node types (``x`` feature sizes in :data:`NODE_DIMS`):
   (closed, operable, claimed, travel_10h; zeros for non-switch components) and an is-switch flag.
 * ``road`` (n_road_nodes, 3): the ``road`` block.
 * ``crew`` (K, 21): the ``crew`` block; ``data["crew"].self_index`` (1,) is the acting crew.
-* ``switch`` (n_switches, 4): the ``switch`` block. Not embedded by the encoder (its features are
+* ``switch`` (n_switches, 7): the ``switch`` block. Not embedded by the encoder (its features are
   on its component); kept so that batching offsets the ``("switch", "is", "component")`` map.
 
 Edge types (all ``edge_index`` (2, E) int64): the static ones of ``graph_edges()`` plus reverses

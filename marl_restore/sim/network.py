@@ -41,6 +41,7 @@ class NetworkState:
         self._value_cache: tuple[int, np.ndarray] | None = None
         self._switch_cache: tuple[int, np.ndarray] | None = None
         self._isolated_cache: tuple[int, np.ndarray] | None = None
+        self._gain_cache: tuple[int, np.ndarray] | None = None
         self.total_kw = float(self.topo.load_kw.sum())
 
     def reset(self, damaged: np.ndarray, known: np.ndarray) -> None:
@@ -152,6 +153,13 @@ class NetworkState:
         load_of_bus = np.bincount(topo.load_bus, weights=topo.load_kw, minlength=self.feeder.n_buses)
         return np.where(sec >= 0, topo.section_load_kw[np.maximum(sec, 0)], load_of_bus[self.feeder.components.bus])
 
+    def _switch_known_damaged(self) -> np.ndarray:
+        topo = self.topo
+        sw_comp = np.flatnonzero(topo.comp_switch >= 0)
+        out = np.zeros(len(self.switch_closed), bool)
+        out[topo.comp_switch[sw_comp]] = self.known[sw_comp]
+        return out
+
     def switch_toggle_feasible(self) -> np.ndarray:
         """Per switch: whether operating it (open <-> close) is allowed now.
 
@@ -165,9 +173,7 @@ class NetworkState:
         topo = self.topo
         n_sw = len(self.switch_closed)
         ok = np.zeros(n_sw, bool)
-        sw_comp = np.flatnonzero(topo.comp_switch >= 0)
-        known_damaged_sw = np.zeros(n_sw, bool)
-        known_damaged_sw[topo.comp_switch[sw_comp]] = self.known[sw_comp]
+        known_damaged_sw = self._switch_known_damaged()
         # sections seen as faulted by the operator: known damage plus sections being worked on
         faulted = set(topo.faulted_sections(self.known).tolist()) | set(np.flatnonzero(self.working > 0).tolist())
         for s in range(n_sw):
@@ -176,18 +182,68 @@ class NetworkState:
             if self.switch_closed[s]:
                 ok[s] = True
                 continue
-            if not topo.closing_keeps_radial(self.switch_closed, s):
-                continue
+            if not self._closing_ok(self.switch_closed, s, faulted):
+                continue  # a loop, a known fault or nothing new would be energized
             trial = self.switch_closed.copy()
             trial[s] = True
-            reached, _, _ = topo.reach(trial)
-            before, _, _ = topo.reach(self.switch_closed)
-            newly = np.flatnonzero(reached & ~before)
-            if any(int(x) in faulted for x in newly):
-                continue
-            if len(newly) == 0:
-                continue  # closing would energize nothing new: not a useful operation
             bus_on, served = topo.state(self.known, trial)
             ok[s] = limits_ok(self.feeder, trial, served, bus_on, self.limits)
         self._switch_cache = (self.version, ok)
         return ok
+
+    def _known_served_kw(self, switch_closed: np.ndarray) -> tuple[float, float]:
+        """(all, critical) kW served under the known damage with the given switch states."""
+        served = self.topo.state(self.known, switch_closed)[1]
+        kw = self.topo.load_kw[served]
+        return float(kw.sum()), float(kw[self.topo.load_critical[served]].sum())
+
+    def _closing_ok(self, switch_closed: np.ndarray, s: int, faulted: set[int]) -> bool:
+        """Closing open switch ``s`` keeps the network radial and energizes no section seen as faulted."""
+        topo = self.topo
+        if not topo.closing_keeps_radial(switch_closed, s):
+            return False
+        trial = switch_closed.copy()
+        trial[s] = True
+        reached = topo.reach(trial)[0]
+        newly = np.flatnonzero(reached & ~topo.reach(switch_closed)[0])
+        return len(newly) > 0 and not any(int(x) in faulted for x in newly)
+
+    def switch_gain_kw(self) -> np.ndarray:
+        """Per switch: what operating it would gain under the known damage, shape (n_switches, 3).
+
+        Columns: kW served gained by toggling it now (negative when it drops load), the critical
+        part of that gain, and a two-step lookahead for opening a closed switch: the best gain of
+        opening it and then closing one normally-open tie into the isolated part (feasible within
+        the limits), which is how a fault is isolated and its downstream back-fed. Infeasible
+        toggles get 0. Cached per network version.
+        """
+        if self._gain_cache is not None and self._gain_cache[0] == self.version:
+            return self._gain_cache[1]
+        n_sw = len(self.switch_closed)
+        out = np.zeros((n_sw, 3))
+        if n_sw:
+            ok = self.switch_toggle_feasible()
+            base, base_crit = self._known_served_kw(self.switch_closed)
+            faulted = set(self.topo.faulted_sections(self.known).tolist()) | set(
+                np.flatnonzero(self.working > 0).tolist())
+            for s in np.flatnonzero(ok):
+                trial = self.switch_closed.copy()
+                trial[s] = not trial[s]
+                kw, crit = self._known_served_kw(trial)
+                out[s, 0], out[s, 1] = kw - base, crit - base_crit
+                if not self.switch_closed[s]:
+                    continue
+                best = out[s, 0]
+                for t in np.flatnonzero(~trial):
+                    if t == s or self._switch_known_damaged()[t] or not self._closing_ok(trial, int(t), faulted):
+                        continue
+                    trial2 = trial.copy()
+                    trial2[t] = True
+                    bus_on, served = self.topo.state(self.known, trial2)
+                    kw2 = float(self.topo.load_kw[served].sum()) - base
+                    if kw2 > best and limits_ok(self.feeder, trial2, served, bus_on, self.limits):
+                        best = kw2
+                out[s, 2] = best
+        self._gain_cache = (self.version, out)
+        return out
+

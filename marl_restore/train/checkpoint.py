@@ -1,10 +1,13 @@
 """Checkpoints: one ``torch.save`` dict of builtins and tensors, written atomically, loaded with
 ``torch.load(weights_only=True)`` and refused clearly when incompatible.
 
-Schema (``SCHEMA_VERSION`` 1): ``schema_version``, ``library_version``, ``model_config``,
+Schema (``SCHEMA_VERSION`` 2): ``schema_version``, ``library_version``, ``model_config``,
 ``train_config`` (plain dict), ``feeders`` (list), ``update``, ``best_metric``, ``state_dict``,
-``optimizer`` (state dict or None) and ``extra`` (dict of builtins/tensors, e.g. value-normaliser
-statistics).
+``optimizer`` (state dict or None), ``extra`` (dict of builtins/tensors, e.g. value-normaliser
+statistics) and ``features``: the observation feature names per block the network was trained on
+(:data:`marl_restore.envs.observation.FEATURES`); a checkpoint whose features differ from this
+library's is refused, naming the block. Schema 1 (library 0.1.0) predates the switch-gain
+features and cannot be loaded.
 """
 
 from __future__ import annotations
@@ -15,13 +18,19 @@ import torch
 
 from .. import __version__
 from .._atomic import atomic_open
+from ..envs.observation import FEATURES
 from ..models.policy_net import RestorationPolicyNet
 
 __all__ = ["SCHEMA_VERSION", "CheckpointError", "save_checkpoint", "load_checkpoint", "load_model"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 REQUIRED_KEYS = ("schema_version", "library_version", "model_config", "train_config", "feeders", "update",
-                 "best_metric", "state_dict", "optimizer", "extra")
+                 "best_metric", "state_dict", "optimizer", "extra", "features")
+
+
+def feature_layout() -> dict[str, list[str]]:
+    """This library's observation feature names per block (stored in every checkpoint)."""
+    return {k: list(v) for k, v in FEATURES.items()}
 
 
 class CheckpointError(ValueError):
@@ -49,6 +58,7 @@ def save_checkpoint(path, model: RestorationPolicyNet, optimizer: torch.optim.Op
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "extra": dict(extra or {}),
+        "features": feature_layout(),
     }
     with atomic_open(path, "wb") as fh:
         torch.save(payload, fh)
@@ -74,12 +84,23 @@ def load_checkpoint(path) -> dict:
         raise CheckpointError(f"{path}: cannot be read as a checkpoint (holds a {type(ck).__name__}, "
                               "expected a dict)")
     version = ck.get("schema_version")
+    if version == 1:
+        raise CheckpointError(f"{path}: checkpoint schema_version 1 was written by marl_restore "
+                              f"{ck.get('library_version', '0.1.x')}, before the switch-gain observation features; "
+                              f"this is marl_restore {__version__} (schema_version {SCHEMA_VERSION}): retrain the policy")
     if version != SCHEMA_VERSION:
         raise CheckpointError(f"{path}: checkpoint schema_version {version!r} is not supported (this is "
                               f"marl_restore {__version__}, which reads schema_version {SCHEMA_VERSION})")
     missing = [k for k in REQUIRED_KEYS if k not in ck]
     if missing:
         raise CheckpointError(f"{path}: checkpoint lacks key(s) {', '.join(missing)}")
+    here = feature_layout()
+    theirs = ck["features"] if isinstance(ck["features"], dict) else {}
+    for block in sorted(set(here) | set(theirs)):
+        if list(theirs.get(block, [])) != here.get(block, []):
+            raise CheckpointError(f"{path}: trained on observation block {block!r} with features "
+                                  f"{list(theirs.get(block, []))}, but this library builds {here.get(block, [])}; "
+                                  f"retrain the policy with this version")
     return ck
 
 

@@ -7,7 +7,10 @@ from dataclasses import asdict, dataclass, field, fields
 from ..envs.config import RewardWeights
 from ..hazards.families import FAMILIES
 
-__all__ = ["TrainConfig"]
+__all__ = ["TrainConfig", "EXPERTS"]
+
+#: heuristics the behaviour-cloning warm start can imitate
+EXPERTS = ("switch-greedy", "greedy-value", "travel-aware")
 
 
 @dataclass(frozen=True)
@@ -48,10 +51,12 @@ class TrainConfig:
         horizon_h: episode horizon in hours.
         curriculum: for the first half of the updates train on the first family only (hurricane
             when ``family="mixed"``) and the smaller half of ``crews``, then on everything.
-        bc_warmstart_updates: behaviour-cloning iterations from the ``greedy-value`` heuristic
+        bc_warmstart_updates: behaviour-cloning iterations from the ``expert`` heuristic
             before PPO (each collects ``episodes_per_update`` expert episodes and fits
             ``epochs`` passes of cross-entropy plus the value loss); 0 disables.
         temperature: softmax temperature of the behaviour policy during rollouts.
+        expert: the heuristic imitated by the warm start (and logged as the expert action):
+            ``switch-greedy`` (default; the only one that switches), ``greedy-value`` or ``travel-aware``.
     """
 
     feeders: tuple[str, ...] = ("ieee13",)
@@ -86,6 +91,7 @@ class TrainConfig:
     curriculum: bool = False
     bc_warmstart_updates: int = 0
     temperature: float = 1.0
+    expert: str = "switch-greedy"
 
     # ------------------------------------------------------------------ checks
     def validate(self) -> "TrainConfig":
@@ -124,6 +130,8 @@ class TrainConfig:
                 bad(name, "must be a number >= 0")
         if self.clip <= 0:
             bad("clip", "must be > 0")
+        if self.expert not in EXPERTS:
+            bad("expert", f"choose one of {', '.join(EXPERTS)}")
         if self.conv not in ("sage", "gatv2"):
             bad("conv", "choose 'sage' or 'gatv2'")
         if not isinstance(self.reward, RewardWeights):

@@ -6,8 +6,8 @@ then ``epochs`` passes of minibatches of recurrent chunks (``chunk_len`` consecu
 one crew, the GRU re-run from the stored state at the chunk start) with the clipped policy
 objective, a clipped value loss on normalised returns, an entropy bonus (linear schedule) and
 gradient clipping. Decisions whose mask allowed only HOLD (``active`` = 0) carry no policy
-gradient and no entropy term. An optional behaviour-cloning warm start fits the greedy-value
-heuristic's actions first.
+gradient and no entropy term. An optional behaviour-cloning warm start fits the actions of an
+expert heuristic (``TrainConfig.expert``, ``switch-greedy`` by default) first.
 """
 
 from __future__ import annotations
@@ -301,7 +301,8 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         vnorm.load(ck["extra"]["value_norm"])
         start = int(ck["update"]) + 1
         best = -math.inf if ck["best_metric"] is None else float(ck["best_metric"])
-    env_settings = {"reward": {k: float(v) for k, v in cfg.reward.__dict__.items()}, "horizon_h": float(cfg.horizon_h)}
+    env_settings = {"reward": {k: float(v) for k, v in cfg.reward.__dict__.items()}, "horizon_h": float(cfg.horizon_h),
+                    "expert": cfg.expert}
     tb = out / "tb"
     writer = SummaryWriter(str(tb))
     print(f"TensorBoard logs: {tb}  (tensorboard --logdir {tb})")

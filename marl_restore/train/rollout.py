@@ -1,7 +1,7 @@
 """Episode collection for MAPPO in CPU worker processes.
 
 Each worker keeps one environment (plus its :class:`~marl_restore.models.GraphBuilder` and a
-``greedy-value`` expert) per (feeder, K, horizon) and receives the current weights with every
+expert heuristic, ``TrainConfig.expert``) per (feeder, K, horizon) and receives the current weights with every
 batch of tasks. An episode yields one trajectory per crew, at that crew's decision epochs:
 observation, action, log-prob, value, GRU state ``h_in``, the team reward accrued until the
 crew's next decision (AEC ``last()`` at its next turn, or the episode's final accumulation),
@@ -30,7 +30,7 @@ from ..sim.config import SimConfig
 __all__ = ["EpisodeTask", "RolloutPool", "sample_tasks", "eval_tasks", "play_episode", "MODES"]
 
 #: ``sample``: behaviour policy samples (PPO); ``greedy``: argmax, metrics only (evaluation);
-#: ``expert``: the greedy-value heuristic acts (behaviour cloning).
+#: ``expert``: the expert heuristic acts (behaviour cloning).
 MODES = ("sample", "greedy", "expert")
 
 
@@ -98,19 +98,20 @@ def _init_worker() -> None:
 
 
 def _slot(feeder: str, K: int, env_settings: dict):
-    key = (feeder, K, env_settings["horizon_h"], tuple(sorted(env_settings["reward"].items())))
+    expert_name = env_settings.get("expert", "switch-greedy")
+    key = (feeder, K, env_settings["horizon_h"], tuple(sorted(env_settings["reward"].items())), expert_name)
     s = _SLOTS.get(key)
     if s is None:
         from ..envs.restore_env import env as make_env
-        from ..eval.heuristics import GreedyValuePolicy
-        from ..eval.policy import env_info
+        from ..eval import heuristics  # noqa: F401  (registers the experts)
+        from ..eval.policy import env_info, make_policy
 
         cfg = EnvConfig(feeder=feeder, n_crews=K, family="mixed", split="train",
                         reward=RewardWeights(**env_settings["reward"]),
                         sim=SimConfig(horizon_h=float(env_settings["horizon_h"])))
         e = make_env(config=cfg)
         info = env_info(e)
-        s = _SLOTS[key] = (e, GraphBuilder(info["graph_edges"], K), GreedyValuePolicy(), info)
+        s = _SLOTS[key] = (e, GraphBuilder(info["graph_edges"], K), make_policy(expert_name), info)
     return s
 
 

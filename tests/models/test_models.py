@@ -33,7 +33,7 @@ def tiny_obs(seed=0):
     rng = np.random.default_rng(seed)
     f = lambda *s: rng.random(s).astype(np.float32)  # noqa: E731
     obs = {"bus": f(N_BUS, len(FEATURES["bus"])), "component": f(N_COMP, len(FEATURES["component"])),
-           "road": f(N_ROAD, 3), "road_edge": f(SEGMENTS.shape[1], 3), "switch": f(N_SW, 4),
+           "road": f(N_ROAD, 3), "road_edge": f(SEGMENTS.shape[1], 3), "switch": f(N_SW, len(FEATURES["switch"])),
            "crew": f(K, len(FEATURES["crew"])), "crew_node": np.array([0, 3], np.float32),
            "global": f(len(FEATURES["global"]))}
     mask = np.array([1, 0, 1, 0, 1, 1, 1, 0], np.int8)
@@ -70,7 +70,8 @@ def test_build_tiny_graph_validates_with_shapes():
     assert d.global_x.shape == (1, len(FEATURES["global"])) and d.action_mask.shape == (N_ACT,)
     # switch features appended on the switch's component only, plus the is-switch flag
     n = len(FEATURES["component"])
-    assert torch.equal(d["component"].x[2, n:n + 4], torch.from_numpy(tiny_obs()["observation"]["switch"][0]))
+    n_sw = len(FEATURES["switch"])
+    assert torch.equal(d["component"].x[2, n:n + n_sw], torch.from_numpy(tiny_obs()["observation"]["switch"][0]))
     assert d["component"].x[:, -1].tolist() == [0, 0, 1, 0, 0]
     # reverse edges and dynamic crew edges
     assert torch.equal(d["bus", "rev_on", "component"].edge_index, d["component", "on", "bus"].edge_index.flip(0))

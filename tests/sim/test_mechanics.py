@@ -261,3 +261,67 @@ def test_masked_action_counts_violation_and_holds(tiny):
     acc = sim.advance()
     assert acc.violations == 1
     assert any(e["event"] == "violation" and e["crew"] == 1 and e["meaning"] == "repair pole:L1:1" for e in sim.log)
+
+
+def test_switch_gain_by_hand(ieee123):
+    """``switch_gain_kw`` against energization computed independently for the same switch states."""
+    from marl_restore.grid import energized
+
+    t = ieee123.topology
+    names = t.switch_names
+    pole = "pole:L52:1"  # a fault in the section below Sw2: the breaker trips, nothing is served
+    sc = make_scenario(ieee123, {pole: 5.0})
+    sim = CheckedSimulator(ieee123, SimConfig(n_crews=2, break_h=0.0))
+    sim.reset(sc)
+    g = sim.net.switch_gain_kw()
+    s2, s4, s7 = (names.index(n) for n in ("Sw2", "Sw4", "Sw7"))
+    e = energized(ieee123, [pole], {"Sw2": False})
+    crit_kw = float(t.load_kw[e.served_mask & t.load_critical].sum())
+    assert g[s2, 0] == pytest.approx(e.served_kw) and g[s2, 0] > 0
+    assert g[s2, 1] == pytest.approx(crit_kw)
+    assert g[s2, 2] == pytest.approx(g[s2, 0])  # no tie can back-feed past the fault yet
+    assert g[s4, 0] == 0.0  # Sw4 sits in the dark part: opening it alone restores nothing
+    assert g[s7].tolist() == [0.0, 0.0, 0.0]  # closing the tie is infeasible (a loop)
+    # after opening Sw2, opening Sw4 pays off only with the tie Sw7 closed behind it
+    sim.net.set_switch(s2, False)
+    g = sim.net.switch_gain_kw()
+    base = energized(ieee123, [pole], {"Sw2": False}).served_kw
+    two = energized(ieee123, [pole], {"Sw2": False, "Sw4": False, "Sw7": True}).served_kw
+    assert g[s4, 0] == pytest.approx(0.0)
+    assert g[s4, 2] == pytest.approx(two - base) and two > base
+    assert g[s2].tolist() == [0.0, 0.0, 0.0]  # closing Sw2 back into the known fault is infeasible
+    # the observation carries the same numbers in MW
+    from marl_restore.envs.observation import FEATURES, ObservationBuilder
+
+    sw = ObservationBuilder(sim).observe(0)["observation"]["switch"]
+    col = FEATURES["switch"].index("gain_two_step_mw")
+    assert sw[s4, col] == pytest.approx((two - base) / 1000.0, rel=1e-5)
+
+
+def test_switch_greedy_isolates_then_backfeeds(ieee123):
+    """With an 8 h repair ahead, switch-greedy opens Sw2 first (1.5 MW back within minutes) where
+    greedy-value sends the crew to the repair."""
+    from marl_restore.envs.observation import ObservationBuilder
+    from marl_restore.eval import make_policy
+
+    names = ieee123.topology.switch_names
+    sc = make_scenario(ieee123, {"pole:L52:1": 8.0}, estimate_h=8.0)
+    sim = CheckedSimulator(ieee123, SimConfig(n_crews=2, break_h=0.0))
+    sim.reset(sc)
+    ob = ObservationBuilder(sim)
+    info = {"n_components": sim.layout.n_components, "n_switches": sim.layout.n_switches,
+            "hold": sim.layout.hold, "ret": sim.layout.ret, "switch_op_h": sim.config.switch_op_h}
+    sg, gv = make_policy("switch-greedy"), make_policy("greedy-value")
+    sg.reset(info)
+    gv.reset(info)
+    k = sim.due_crews()[0]
+    obs = ob.observe(k)
+    assert sg.act(obs, f"crew_{k}") == sim.layout.switch_action(names.index("Sw2"))
+    assert gv.act(obs, f"crew_{k}") == ieee123.components.names.index("pole:L52:1")
+    # with Sw2 open, opening Sw4 lets the tie Sw7 back-feed the healthy sections below the fault
+    sim.net.set_switch(names.index("Sw2"), False)
+    obs = ob.observe(k)
+    assert sg.act(obs, f"crew_{k}") == sim.layout.switch_action(names.index("Sw4"))
+    sim.net.set_switch(names.index("Sw4"), False)
+    obs = ob.observe(k)
+    assert sg.act(obs, f"crew_{k}") == sim.layout.switch_action(names.index("Sw7"))

@@ -103,6 +103,20 @@ def test_wrong_schema_and_missing_keys(tmp_path):
         load_checkpoint(tmp_path / "list.pt")
 
 
+def test_old_schema_and_other_feature_layout_are_refused(tmp_path):
+    p, _ = _save(tmp_path / "a.pt")
+    ck = torch.load(p, weights_only=True)
+    old = dict(ck, schema_version=1, library_version="0.1.0")
+    del old["features"]
+    torch.save(old, tmp_path / "v1.pt")
+    with pytest.raises(CheckpointError, match="schema_version 1 was written by marl_restore 0.1.0.*retrain"):
+        load_checkpoint(tmp_path / "v1.pt")
+    ck["features"]["switch"] = ck["features"]["switch"][:4]
+    torch.save(ck, tmp_path / "features.pt")
+    with pytest.raises(CheckpointError, match="observation block 'switch'.*gain_mw"):
+        load_checkpoint(tmp_path / "features.pt")
+
+
 def test_state_dict_not_matching_model(tmp_path):
     p, _ = _save(tmp_path / "a.pt")
     ck = torch.load(p, weights_only=True)
