@@ -22,7 +22,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenarios", type=int, default=300)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--methods", default="mappo,greedy-value,travel-aware")
+    ap.add_argument("--methods", default="mappo,greedy-value,travel-aware,switch-greedy")
     args = ap.parse_args()
     methods = tuple(args.methods.split(","))
     for feeder, k in CASES:

@@ -31,10 +31,10 @@ def main() -> None:
         checkpoints[label] = path
     print(f"{'policy':24s} {'evaluated on':12s} {'ENS median [IQR] (MWh)':>26s} {'crit t95 (min)':>15s}")
     for feeder, k in CASES:
-        base = evaluate(EvalConfig(feeder=feeder, n_crews=k, methods=("greedy-value", "travel-aware"),
+        base = evaluate(EvalConfig(feeder=feeder, n_crews=k, methods=("greedy-value", "travel-aware", "switch-greedy"),
                                    n_scenarios=args.scenarios, workers=args.workers), progress=False)
         s = summary_table(base)
-        for m in ("greedy-value", "travel-aware"):
+        for m in ("greedy-value", "travel-aware", "switch-greedy"):
             print(f"{m:24s} {feeder:12s} {s.loc[m, 'ens_mwh_median']:10.1f} [{s.loc[m, 'ens_mwh_q25']:.1f}-"
                   f"{s.loc[m, 'ens_mwh_q75']:.1f}] {s.loc[m, 'crit_t95_min_median']:15.0f}")
         for label, path in checkpoints.items():

@@ -330,6 +330,12 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
                 writer.add_scalar("bc/value", st["value"], i)
                 if bar is not None:
                     bar.update(bt, advance=1, info=f"ce {st['policy']:.3f} acc {st['accuracy']:.2f}")
+            if cfg.eval_every:  # the cloned policy is a candidate too (update 0): PPO may not improve on it
+                ev = evaluate_policy(pool, net, cfg, env_settings)
+                writer.add_scalar("eval/reward", ev["reward"], 0)
+                writer.add_scalar("eval/ens_mwh", ev["ens_mwh"], 0)
+                best = ev["reward"]
+                save_checkpoint(out / "best.pt", net, optimizer, cfg, 0, best, extra())
         # ---------------------------------------------------------------- PPO
         task = bar.add_task("ppo", total=cfg.updates, completed=start - 1, info="") if bar else None
         for update in range(start, cfg.updates + 1):

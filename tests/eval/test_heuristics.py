@@ -89,3 +89,33 @@ def test_travel_aware_keeps_crews_in_their_area():
     t.reset(info)
     obs = _obs(rows, crews=((0.9, 0.0, 1), (0.1, 0.0, 0)))
     assert t.act(obs, "crew_0") == 1
+
+
+def test_switch_rate_by_hand():
+    from marl_restore.eval.heuristics import switch_rate
+
+    S = {n: i for i, n in enumerate(FEATURES["switch"])}
+    sw = np.zeros((3, len(FEATURES["switch"])), np.float32)
+    sw[:, S["travel_10h"]] = 0.025  # 15 min away, 15 min on site: 0.5 h
+    sw[0, S["gain_mw"]], sw[0, S["gain_critical_mw"]] = 0.6, 0.1  # (0.6 + 2 * 0.1) / 0.5 = 1.6 MW/h
+    sw[1, S["gain_mw"]], sw[1, S["gain_two_step_mw"]] = 0.0, 2.0  # 0.5 * 2.0 / 0.5 = 2.0 MW/h
+    sw[2, S["gain_mw"]] = sw[2, S["gain_two_step_mw"]] = -0.4  # drops load: max(-0.4, 0.5 * -0.4) / 0.5
+    r = switch_rate(sw, switch_op_h=0.25, critical_weight=2.0, lookahead_weight=0.5)
+    assert r == pytest.approx([1.6, 2.0, -0.4])
+
+
+def test_switch_greedy_prefers_the_faster_restoration():
+    S = {n: i for i, n in enumerate(FEATURES["switch"])}
+    # one repair: 1 MW after 0.5 h + 8 h = 0.118 MW/h; one switch: 0.3 MW after 0.5 h = 0.6 MW/h
+    obs = _obs([dict(value_mw=1.0, travel_10h=0.05, est_repair_12h=8 / 12)], mask=[1, 1, 1, 1])
+    sw = np.zeros((1, len(FEATURES["switch"])), np.float32)
+    sw[0, S["travel_10h"]], sw[0, S["gain_mw"]] = 0.025, 0.3
+    obs["observation"]["switch"] = sw
+    info = dict(_info(1), n_switches=1, hold=2, ret=3, switch_op_h=0.25)
+    p = make_policy("switch-greedy")
+    p.reset(info)
+    assert p.act(obs, "crew_0") == 1  # the switch
+    sw[0, S["gain_mw"]] = sw[0, S["gain_two_step_mw"]] = -0.3  # now it would drop load: repair instead
+    assert p.act(obs, "crew_0") == 0
+    obs["action_mask"] = np.array([0, 1, 1, 1], np.int8)  # repair infeasible, switch useless: HOLD
+    assert p.act(obs, "crew_0") == 2

@@ -80,7 +80,7 @@ def _mean_ens(toy_feeder, method, seeds, **kw):
 
 
 def test_smoke_mappo_beats_random(toy_feeder, tmp_path):
-    """BC warm start from greedy-value + two PPO updates beat random on six validation scenarios."""
+    """BC warm start from switch-greedy + two PPO updates beat random on six validation scenarios."""
     cfg = TrainConfig(feeders=(toy_feeder,), crews=(2,), family="hurricane", updates=2, episodes_per_update=4,
                       workers=0, epochs=4, minibatch_size=64, hidden=32, layers=2, gru_hidden=32, lr=1e-3,
                       eval_every=2, eval_scenarios=6, horizon_h=96.0, bc_warmstart_updates=2, seed=0)
