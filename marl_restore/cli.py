@@ -209,6 +209,7 @@ def train(
     episodes_per_update: int = typer.Option(8, min=1, help="episodes collected per update"),
     bc_warmstart_updates: int = typer.Option(0, min=0, help="behaviour-cloning iterations from --expert first"),
     expert: str = typer.Option("switch-greedy", help="heuristic imitated by the warm start: switch-greedy | greedy-value | travel-aware"),
+    dagger: bool = typer.Option(False, help="behaviour-cloning iterations after the first let the learner act (DAgger)"),
     lr: float = typer.Option(3e-4, help="Adam learning rate"),
     entropy_coef: float = typer.Option(0.01, min=0.0, help="entropy bonus at the first update (decays to a tenth)"),
     curriculum: bool = typer.Option(False, help="start with one family and fewer crews, then widen"),
@@ -226,7 +227,7 @@ def train(
                          workers=workers, episodes_per_update=episodes_per_update, seed=seed,
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
                          eval_scenarios=eval_scenarios, horizon_h=horizon_h, command=" ".join(sys.argv),
-                         init_from=str(init_from) if init_from else None, expert=expert, lr=lr,
+                         init_from=str(init_from) if init_from else None, expert=expert, dagger=dagger, lr=lr,
                          entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0)
     except (ValueError, FileExistsError, FileNotFoundError) as exc:
         fail(str(exc))

@@ -57,6 +57,10 @@ class TrainConfig:
         temperature: softmax temperature of the behaviour policy during rollouts.
         expert: the heuristic imitated by the warm start (and logged as the expert action):
             ``switch-greedy`` (default; the only one that switches), ``greedy-value`` or ``travel-aware``.
+        dagger: behaviour-cloning iterations after the first (all of them when starting from
+            ``--init-from`` weights) let the learner act, sampling at ``temperature``, and fit the
+            expert's action in the states the learner reaches (DAgger), which removes the
+            compounding error of cloning on the expert's states only.
     """
 
     feeders: tuple[str, ...] = ("ieee13",)
@@ -92,6 +96,7 @@ class TrainConfig:
     bc_warmstart_updates: int = 0
     temperature: float = 1.0
     expert: str = "switch-greedy"
+    dagger: bool = False
 
     # ------------------------------------------------------------------ checks
     def validate(self) -> "TrainConfig":
@@ -130,6 +135,8 @@ class TrainConfig:
                 bad(name, "must be a number >= 0")
         if self.clip <= 0:
             bad("clip", "must be > 0")
+        if not isinstance(self.dagger, bool):
+            bad("dagger", "must be True or False")
         if self.expert not in EXPERTS:
             bad("expert", f"choose one of {', '.join(EXPERTS)}")
         if self.conv not in ("sage", "gatv2"):

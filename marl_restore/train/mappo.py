@@ -320,8 +320,9 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         if ck is None and cfg.bc_warmstart_updates:
             bt = bar.add_task("bc", total=cfg.bc_warmstart_updates, info="behaviour cloning") if bar else None
             for i in range(1, cfg.bc_warmstart_updates + 1):
-                results = pool.run(net, sample_tasks(cfg, i, mode="expert"), env_settings, cfg.temperature,
-                                   cfg.reward_scale)
+                learner_acts = cfg.dagger and (i > 1 or init_from is not None)
+                results = pool.run(net, sample_tasks(cfg, i, mode="sample" if learner_acts else "expert"),
+                                   env_settings, cfg.temperature, cfg.reward_scale)
                 batch = build_batch(results, cfg, vnorm, env_settings)
                 vnorm.update(batch.returns.numpy())
                 st = ppo_update(net, optimizer, batch, cfg, vnorm, 0.0, rng, bc=True)

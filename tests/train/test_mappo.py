@@ -135,3 +135,19 @@ def test_init_from_starts_a_new_run_from_weights(toy_feeder, tmp_path):
     with pytest.raises(ValueError, match="model config"):
         train(_tiny(toy_feeder, updates=1, hidden=32), tmp_path / "bad", progress=False, init_from=src)
     assert src_best.is_file()
+
+
+def test_dagger_warm_start_labels_learner_states_and_keeps_the_clone(toy_feeder, tmp_path, monkeypatch):
+    """With dagger, BC iterations after the first collect episodes where the learner acts; the cloned
+    policy is evaluated and saved as update 0 before PPO."""
+    from marl_restore.train import mappo as mappo_mod
+
+    modes = []
+    orig = mappo_mod.sample_tasks
+    monkeypatch.setattr(mappo_mod, "sample_tasks", lambda cfg, i, mode="sample": modes.append(mode) or orig(cfg, i, mode))
+    best = train(_tiny(toy_feeder, bc_warmstart_updates=3, dagger=True, updates=1), tmp_path / "d", progress=False)
+    assert modes == ["expert", "sample", "sample", "sample"]  # 3 BC iterations, then the PPO update
+    assert "eval/ens_mwh" in _scalars(tmp_path / "d") and 0 in [s for s, _ in _scalars(tmp_path / "d")["eval/ens_mwh"]]
+    assert best.is_file()
+    with pytest.raises(ValueError, match="TrainConfig.dagger"):
+        _tiny(toy_feeder, dagger="yes").validate()
