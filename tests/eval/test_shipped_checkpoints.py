@@ -23,3 +23,4 @@ def test_shipped_checkpoint_plays_a_feasible_episode(feeder, k, monkeypatch):
     e = make_env(feeder, k, "flood")
     m = run_episode(e, make_policy("mappo"), options={"scenario_seed": 2_000_001, "family": "flood"})
     assert m["violations"] == 0 and np.isfinite(m["ens_mwh"])
+

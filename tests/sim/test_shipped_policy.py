@@ -1,0 +1,27 @@
+"""The shipped ieee123 checkpoint on a hand-built case (here for the simulator test helpers)."""
+
+from .helpers import CheckedSimulator, make_scenario
+
+
+def test_shipped_ieee123_policy_isolates_a_breaker_zone_fault(monkeypatch):
+    """The shipped ieee123 policy learned switching: with one known fault below Sw2 (whole feeder dark,
+    8 h repair ahead) the first crew opens Sw2, which brings 1.5 MW back within minutes."""
+    import torch
+
+    from marl_restore.envs.observation import ObservationBuilder
+    from marl_restore.eval.mappo import pretrained_path
+    from marl_restore.grid import load_feeder
+    from marl_restore.models import GraphPolicy
+    from marl_restore.sim import SimConfig
+    from marl_restore.train.checkpoint import load_model
+
+    torch.set_num_threads(1)
+    f = load_feeder("ieee123")
+    sim = CheckedSimulator(f, SimConfig(n_crews=12))
+    sim.reset(make_scenario(f, {"pole:L52:1": 8.0}, estimate_h=8.0))
+    ob = ObservationBuilder(sim)
+    pol = GraphPolicy(load_model(pretrained_path("ieee123")))
+    info = {"n_crews": 12, "graph_edges": ob.graph_edges()}
+    pol.reset(info)
+    k = sim.due_crews()[0]
+    assert pol.act(ob.observe(k), f"crew_{k}") == sim.layout.switch_action(f.topology.switch_names.index("Sw2"))
