@@ -212,6 +212,7 @@ def train(
     dagger: bool = typer.Option(False, help="behaviour-cloning iterations after the first let the learner act (DAgger)"),
     lr: float = typer.Option(3e-4, help="Adam learning rate"),
     entropy_coef: float = typer.Option(0.01, min=0.0, help="entropy bonus at the first update (decays to a tenth)"),
+    value_coef: float = typer.Option(0.5, min=0.0, help="weight of the value loss (lower it when fine-tuning on a feeder with other returns)"),
     curriculum: bool = typer.Option(False, help="start with one family and fewer crews, then widen"),
     eval_every: int = typer.Option(10, min=1, help="evaluate on validation seeds every N updates"),
     eval_scenarios: int = typer.Option(8, min=1, help="validation scenarios per evaluation"),
@@ -228,7 +229,8 @@ def train(
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
                          eval_scenarios=eval_scenarios, horizon_h=horizon_h, command=" ".join(sys.argv),
                          init_from=str(init_from) if init_from else None, expert=expert, dagger=dagger, lr=lr,
-                         entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0)
+                         entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0,
+                         value_coef=value_coef)
     except (ValueError, FileExistsError, FileNotFoundError) as exc:
         fail(str(exc))
     console.print(f"best checkpoint: {best}")
