@@ -153,6 +153,10 @@ class NetworkState:
         load_of_bus = np.bincount(topo.load_bus, weights=topo.load_kw, minlength=self.feeder.n_buses)
         return np.where(sec >= 0, topo.section_load_kw[np.maximum(sec, 0)], load_of_bus[self.feeder.components.bus])
 
+    def _operator_faulted(self) -> set[int]:
+        """Sections seen as faulted by the operator: known damage plus sections being worked on."""
+        return set(self.topo.faulted_sections(self.known).tolist()) | set(np.flatnonzero(self.working > 0).tolist())
+
     def _switch_known_damaged(self) -> np.ndarray:
         topo = self.topo
         sw_comp = np.flatnonzero(topo.comp_switch >= 0)
@@ -174,8 +178,7 @@ class NetworkState:
         n_sw = len(self.switch_closed)
         ok = np.zeros(n_sw, bool)
         known_damaged_sw = self._switch_known_damaged()
-        # sections seen as faulted by the operator: known damage plus sections being worked on
-        faulted = set(topo.faulted_sections(self.known).tolist()) | set(np.flatnonzero(self.working > 0).tolist())
+        faulted = self._operator_faulted()
         for s in range(n_sw):
             if known_damaged_sw[s]:
                 continue
@@ -224,8 +227,8 @@ class NetworkState:
         if n_sw:
             ok = self.switch_toggle_feasible()
             base, base_crit = self._known_served_kw(self.switch_closed)
-            faulted = set(self.topo.faulted_sections(self.known).tolist()) | set(
-                np.flatnonzero(self.working > 0).tolist())
+            faulted = self._operator_faulted()
+            damaged_sw = self._switch_known_damaged()
             for s in np.flatnonzero(ok):
                 trial = self.switch_closed.copy()
                 trial[s] = not trial[s]
@@ -235,7 +238,7 @@ class NetworkState:
                     continue
                 best = out[s, 0]
                 for t in np.flatnonzero(~trial):
-                    if t == s or self._switch_known_damaged()[t] or not self._closing_ok(trial, int(t), faulted):
+                    if t == s or damaged_sw[t] or not self._closing_ok(trial, int(t), faulted):
                         continue
                     trial2 = trial.copy()
                     trial2[t] = True
