@@ -313,6 +313,13 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
     def extra():
         return {"value_norm": vnorm.state(), "reward_scale": float(cfg.reward_scale)}
 
+    def validate(step: int) -> dict:
+        """Greedy episodes on the validation seeds, logged at ``step``."""
+        ev = evaluate_policy(pool, net, cfg, env_settings)
+        writer.add_scalar("eval/reward", ev["reward"], step)
+        writer.add_scalar("eval/ens_mwh", ev["ens_mwh"], step)
+        return ev
+
     try:
         if bar is not None:
             bar.start()
@@ -332,10 +339,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
                 if bar is not None:
                     bar.update(bt, advance=1, info=f"ce {st['policy']:.3f} acc {st['accuracy']:.2f}")
             if cfg.eval_every:  # the cloned policy is a candidate too (update 0): PPO may not improve on it
-                ev = evaluate_policy(pool, net, cfg, env_settings)
-                writer.add_scalar("eval/reward", ev["reward"], 0)
-                writer.add_scalar("eval/ens_mwh", ev["ens_mwh"], 0)
-                best = ev["reward"]
+                best = validate(0)["reward"]
                 save_checkpoint(out / "best.pt", net, optimizer, cfg, 0, best, extra())
         # ---------------------------------------------------------------- PPO
         task = bar.add_task("ppo", total=cfg.updates, completed=start - 1, info="") if bar else None
@@ -363,9 +367,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
                    f"{n_dec / max(t_collect, 1e-9):.0f} dec/s"
             metric = None
             if cfg.eval_every and (update % cfg.eval_every == 0 or update == cfg.updates):
-                ev = evaluate_policy(pool, net, cfg, env_settings)
-                writer.add_scalar("eval/reward", ev["reward"], update)
-                writer.add_scalar("eval/ens_mwh", ev["ens_mwh"], update)
+                ev = validate(update)
                 metric = ev["reward"]
                 info += f"  eval ENS {ev['ens_mwh']:.1f}"
             if metric is not None and metric > best:
