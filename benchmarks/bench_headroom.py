@@ -22,14 +22,13 @@ from rich.progress import track
 
 from marl_restore.envs.config import EnvConfig
 from marl_restore.envs.restore_env import env as make_env
-from marl_restore.eval.episode import run_episode
-from marl_restore.eval.policy import make_policy
-from marl_restore.eval.runner import EvalConfig, scenario_list
+from marl_restore.policies import make_policy, run_episode
+from marl_restore.eval import EvalConfig, scenario_list
 
 
 def run(feeder: str, K: int, speed: float, methods: tuple[str, ...], scenarios: list) -> dict[str, np.ndarray]:
     base = EnvConfig()
-    cfg = EnvConfig(feeder=feeder, n_crews=K, family="mixed", split="test",
+    cfg = EnvConfig(feeder=feeder, family="mixed", split="test",
                     sim=replace(base.sim, n_crews=K, crew_speed_kmph=speed))
     e = make_env(config=cfg)
     out = {}

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from marl_restore.eval.runner import EvalConfig, evaluate
+from marl_restore.eval import EvalConfig, evaluate
 from marl_restore.eval.stats import paired_comparison, summary_table
 
 CASES = (("ieee13", 6), ("ieee123", 12))

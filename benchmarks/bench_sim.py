@@ -57,7 +57,7 @@ def bench_env(feeder: str, k: int, family: str, n_episodes: int) -> tuple[float,
 
 def episode_lengths(n: int) -> None:
     """Typical episode lengths (decisions, events, hours) per feeder and family, greedy-value crews."""
-    from marl_restore.eval import make_policy, run_episode
+    from marl_restore.policies import make_policy, run_episode
     from marl_restore.hazards import FAMILIES
 
     print(f"\nepisode lengths with greedy-value, {n} test scenarios each: median [IQR]")

@@ -12,7 +12,7 @@ import argparse
 import os
 from importlib import resources
 
-from marl_restore.eval.runner import EvalConfig, evaluate
+from marl_restore.eval import EvalConfig, evaluate
 from marl_restore.eval.stats import summary_table
 
 CASES = (("ieee13", 6), ("ieee123", 12))

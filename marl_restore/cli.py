@@ -13,6 +13,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from .workers import install_sigterm_as_interrupt, set_torch_threads
+
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Post-storm distribution restoration with multi-agent RL.")
 console = Console(width=None if sys.stdout.isatty() else 150)
@@ -120,30 +122,36 @@ def scenario(
         console.print(f"  map written to {plot_scenario(fd, sc, plot)}")
 
 
-def _use_checkpoint(path: Optional[Path]) -> None:
-    """Point the mappo policy (here and in worker processes) at a checkpoint file."""
-    if path is None:
-        return
-    if not path.is_file():
-        fail(f"checkpoint {path} does not exist")
-    import os
+def _policy_options(policy: str, checkpoint: Optional[Path], feeder_name: str) -> dict:
+    """Constructor arguments for ``policy`` from the command line, checked here (one-line errors)."""
+    if policy != "mappo":
+        if checkpoint is not None:
+            fail(f"--checkpoint is for the mappo method; {policy!r} takes none")
+        return {}
+    from .models.checkpoint import CheckpointError, load_checkpoint  # lazy: loads torch
+    from .policies import pretrained_path, shipped_feeders
 
-    os.environ["MARL_RESTORE_CHECKPOINT"] = str(path.resolve())
+    if checkpoint is None:
+        if pretrained_path(feeder_name) is None:
+            fail(f"mappo: no policy ships for feeder {feeder_name!r} (shipped: {', '.join(shipped_feeders())}); "
+                 "give --checkpoint PATH")
+        return {}
+    try:
+        load_checkpoint(checkpoint)
+    except (CheckpointError, FileNotFoundError) as exc:
+        fail(f"--checkpoint {exc}")
+    return {"checkpoint": str(checkpoint.resolve())}
 
 
 def _metrics_table(title: str, summary: dict) -> Table:
+    from .policies import METRICS
+
     t = Table(title=title)
     t.add_column("metric")
     t.add_column("value", justify="right")
-    fmt = {"ens_mwh": ("ENS (MWh)", "{:.2f}"), "crit_t95_min": ("critical t95 (min)", "{:.0f}"),
-           "travel_km": ("travel (km)", "{:.1f}"), "idle_h": ("idle (crew-h)", "{:.1f}"),
-           "decisions": ("decisions", "{}"), "replans": ("replans", "{}"), "violations": ("violations", "{}"),
-           "repairs": ("repairs", "{}"), "switch_ops": ("switch operations", "{}"), "reroutes": ("re-routes", "{}"),
-           "hours": ("episode length (h)", "{:.1f}"), "runtime_ms_per_decision": ("policy ms / decision", "{:.3f}"),
-           "runtime_ms_per_replan": ("policy ms / replan", "{:.3f}"), "terminated": ("all restored", "{}")}
-    for key, (label, f) in fmt.items():
-        if key in summary:
-            t.add_row(label, f.format(summary[key]))
+    for m in METRICS:
+        if m.name in summary:
+            t.add_row(m.header, m.fmt.format(summary[m.name]))
     return t
 
 
@@ -153,17 +161,18 @@ def simulate(
     crews: int = typer.Option(3, min=1, help="number of crews K"),
     family: str = typer.Option("hurricane", help="hurricane | flood | combined | shifted"),
     seed: int = typer.Option(0, min=0, help="scenario seed"),
-    policy: str = typer.Option("random", help="policy name (random, hold, ...)"),
+    policy: str = typer.Option("random", help="policy name (random, hold, greedy-value, switch-greedy, mappo, ...)"),
     record: Optional[Path] = typer.Option(None, help="write the event and decision log to this .jsonl file"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for --policy mappo (default: the shipped one)"),
+    torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads for a learned policy"),
 ) -> None:
     """Run one episode with a policy, show progress and print the metrics."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .envs import EnvConfig, env as make_env
-    from .eval import available_policies, make_policy, run_episode
+    from .envs import env as make_env, make_config
     from .hazards import FAMILIES
+    from .policies import available_policies, make_policy, run_episode
     from .replay import record_episode
     from .sim import SimConfig
 
@@ -172,14 +181,13 @@ def simulate(
     if policy not in available_policies():
         fail(f"unknown policy {policy!r}; available: {', '.join(available_policies())}")
     fd = _feeder(feeder)
-    cfg = EnvConfig(feeder=feeder, n_crews=crews, family=family, sim=SimConfig(horizon_h=horizon_h))
     try:
-        cfg.validate()
+        cfg = make_config(feeder, family=family, sim=SimConfig(n_crews=crews, horizon_h=horizon_h)).validate()
     except ValueError as exc:
         fail(str(exc))
+    pol = make_policy(policy, **_policy_options(policy, checkpoint, fd.name))
+    set_torch_threads(torch_threads)
     e = make_env(config=cfg)
-    _use_checkpoint(checkpoint)
-    pol = make_policy(policy)
     options = {"scenario_seed": seed, "family": family}
     with Progress(TextColumn("[bold]simulating[/]"), BarColumn(), TextColumn("{task.completed:.1f} / {task.total:.0f} h"),
                   TimeElapsedColumn(), console=err_console, transient=True) as prog:
@@ -214,24 +222,25 @@ def train(
     entropy_coef: float = typer.Option(0.01, min=0.0, help="entropy bonus at the first update (decays to a tenth)"),
     value_coef: float = typer.Option(0.5, min=0.0, help="weight of the value loss (lower it when fine-tuning on a feeder with other returns)"),
     curriculum: bool = typer.Option(False, help="start with one family and fewer crews, then widen"),
-    eval_every: int = typer.Option(10, min=1, help="evaluate on validation seeds every N updates"),
+    eval_every: int = typer.Option(10, min=0, help="evaluate on validation seeds every N updates (0: never)"),
     eval_scenarios: int = typer.Option(8, min=1, help="validation scenarios per evaluation"),
     seed: int = typer.Option(0, min=0, help="training seed"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     init_from: Optional[Path] = typer.Option(None, help="start from this checkpoint's weights (fine-tuning)"),
 ) -> None:
     """Train the shared GNN policy with MAPPO; keeps the best validation checkpoint."""
+    from .models.checkpoint import CheckpointError  # lazy: loads torch
     from .train.cli import train_cli
 
     try:
-        best = train_cli(feeder=feeder, crews=crews, family=family, updates=updates, out=out, resume=resume,
+        best = train_cli(out=out, feeder=feeder, crews=crews, resume=resume, command=" ".join(sys.argv),
+                         init_from=str(init_from) if init_from else None, family=family, updates=updates,
                          workers=workers, episodes_per_update=episodes_per_update, seed=seed,
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
-                         eval_scenarios=eval_scenarios, horizon_h=horizon_h, command=" ".join(sys.argv),
-                         init_from=str(init_from) if init_from else None, expert=expert, dagger=dagger, lr=lr,
+                         eval_scenarios=eval_scenarios, horizon_h=horizon_h, expert=expert, dagger=dagger, lr=lr,
                          entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0,
                          value_coef=value_coef)
-    except (ValueError, FileExistsError, FileNotFoundError) as exc:
+    except (ValueError, FileExistsError, FileNotFoundError, CheckpointError) as exc:
         fail(str(exc))
     console.print(f"best checkpoint: {best}")
 
@@ -249,22 +258,27 @@ def eval_cmd(
     record_dir: Optional[Path] = typer.Option(None, help="record every episode as a replay file in this folder"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for the mappo method (default: the shipped one)"),
+    torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads per worker (learned policies)"),
 ) -> None:
     """Run every method on exactly the same scenarios and report Table II-style statistics."""
     import time
 
+    from .eval import EvalConfig, evaluate, save_results
     from .eval.report import format_frame, format_table
-    from .eval.runner import EvalConfig, evaluate, save_results
     from .eval.stats import format_paired, iqm_table, paired_comparison, per_family_table, summary_table
 
-    cfg = EvalConfig(feeder=feeder, n_crews=crews, methods=tuple(m.strip() for m in methods.split(",") if m.strip()),
-                     family=family, n_scenarios=scenarios, split=split, workers=workers, horizon_h=horizon_h,
-                     record_dir=str(record_dir) if record_dir else None)
+    names = tuple(m.strip() for m in methods.split(",") if m.strip())
+    fd = _feeder(feeder)
+    options = {m: o for m in names if (o := _policy_options(m, checkpoint if m == "mappo" else None, fd.name))}
+    if checkpoint is not None and "mappo" not in names:
+        fail("--checkpoint is for the mappo method, which is not in --methods")
+    cfg = EvalConfig(feeder=feeder, n_crews=crews, methods=names, family=family, n_scenarios=scenarios, split=split,
+                     workers=workers, horizon_h=horizon_h, record_dir=str(record_dir) if record_dir else None,
+                     policy_options=options, torch_threads=torch_threads)
     try:
         cfg.validate()
     except ValueError as exc:
         fail(str(exc))
-    _use_checkpoint(checkpoint)
     t0 = time.perf_counter()
     df = evaluate(cfg, progress=True)
     wall = time.perf_counter() - t0
@@ -278,7 +292,7 @@ def eval_cmd(
                                title="ENS (MWh) interquartile mean [95% bootstrap CI]")[0])
     if len(cfg.methods) > 1:
         console.print(format_frame(format_paired(paired_comparison(df, "ens_mwh")), title="Paired ENS comparison")[0])
-    console.print(f"wall time {wall:.1f} s; results in {paths['csv'].parent if 'csv' in paths else out}")
+    console.print(f"wall time {wall:.1f} s; results in {paths['results'].parent}")
 
 
 @app.command()
@@ -341,6 +355,7 @@ def replay(
 
 
 def main() -> None:  # console-script entry point
+    install_sigterm_as_interrupt()
     try:
         app()
     except KeyboardInterrupt:

@@ -77,11 +77,10 @@ def test_eval_bad_inputs():
     assert r.exit_code == 2 and "split" in r.output
 
 
-def test_checkpoint_option(tmp_path, monkeypatch):
-    monkeypatch.setenv("MARL_RESTORE_CHECKPOINT", "")  # restored at teardown: the CLI sets it for workers
+def test_checkpoint_option(tmp_path):
     r = runner.invoke(app, ["simulate", "--policy", "mappo", "--checkpoint", str(tmp_path / "none.pt")])
-    assert r.exit_code == 2 and "does not exist" in r.output
-    from marl_restore.eval.mappo import pretrained_path
+    assert r.exit_code == 2 and "no such checkpoint file" in r.output
+    from marl_restore.policies import pretrained_path
 
     ck = pretrained_path("ieee13")
     r = runner.invoke(app, ["simulate", "--feeder", "ieee13", "--crews", "3", "--family", "flood", "--seed", "1",

@@ -1,9 +1,14 @@
-"""PettingZoo adapter over the simulator: the AEC env (one agent per crew) and a parallel view."""
+"""PettingZoo adapter over the simulator: the AEC env (one agent per crew) and a parallel view.
+
+Layer: above ``sim`` (a thin adapter over it), below ``models`` and ``policies``.
+"""
 
 from .config import MIXED_FAMILIES, EnvConfig, RewardWeights
-from .observation import FEATURES, ObservationBuilder
+from .observation import (COLUMNS, FEATURES, SHIFT_SCALE_H, TRAVEL_SCALE_H, UNREACHABLE_TRAVEL, Columns,
+                          ObservationBuilder)
 from .parallel import RestorationParallelEnv, parallel_env
-from .restore_env import RestorationEnv, env, raw_env
+from .restore_env import RestorationEnv, env, make_config, raw_env
 
-__all__ = ["EnvConfig", "FEATURES", "MIXED_FAMILIES", "ObservationBuilder", "RestorationEnv",
-           "RestorationParallelEnv", "RewardWeights", "env", "parallel_env", "raw_env"]
+__all__ = ["COLUMNS", "Columns", "EnvConfig", "FEATURES", "MIXED_FAMILIES", "ObservationBuilder", "RestorationEnv",
+           "RestorationParallelEnv", "RewardWeights", "SHIFT_SCALE_H", "TRAVEL_SCALE_H", "UNREACHABLE_TRAVEL", "env",
+           "make_config", "parallel_env", "raw_env"]

@@ -1,16 +1,14 @@
-"""Environment configuration: feeder, crews, scenario sampling and reward weights."""
+"""Environment configuration: feeder, scenario sampling, reward weights and the simulator settings."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import math
+from dataclasses import dataclass, field, fields
 
-from ..hazards.families import FAMILIES, SPLITS
+from ..hazards.families import MIXED_FAMILIES, check_family, check_split
 from ..sim.config import SimConfig
 
 __all__ = ["RewardWeights", "EnvConfig", "MIXED_FAMILIES"]
-
-#: ``family="mixed"`` draws these in equal shares (the paper's mixed test set)
-MIXED_FAMILIES = ("hurricane", "flood", "combined", "shifted")
 
 
 @dataclass(frozen=True)
@@ -31,6 +29,14 @@ class RewardWeights:
     violation: float = 10.0
     crit_restored: float = 1.0
 
+    def validate(self) -> "RewardWeights":
+        """Every weight must be a finite number >= 0."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"RewardWeights.{f.name} = {v!r}: must be a finite number >= 0")
+        return self
+
     def reward(self, acc) -> float:
         return float(-self.ens_per_mwh * acc.ens_mwh - self.travel_per_km * acc.travel_km
                      - self.idle_per_crew_h * acc.idle_h - self.violation * acc.violations
@@ -43,34 +49,33 @@ class EnvConfig:
 
     Attributes:
         feeder: built-in feeder name or a feeder folder.
-        n_crews: number of crews K (agents ``crew_0 .. crew_{K-1}``).
         family: scenario family, or ``"mixed"`` (hurricane, flood, combined, shifted in equal shares).
         split: seed split the scenarios of ``reset(seed=...)`` come from.
         reward: reward weights.
-        sim: simulator settings (work rules, replanning, limits, illegal-action handling);
-            its ``n_crews`` is overridden by ``n_crews``.
+        sim: simulator settings: the crews (``sim.n_crews`` is the number of agents), work rules,
+            replanning, limits, illegal-action handling.
     """
 
     feeder: str = "ieee13"
-    n_crews: int = 3
     family: str = "mixed"
     split: str = "train"
     reward: RewardWeights = field(default_factory=RewardWeights)
     sim: SimConfig = field(default_factory=SimConfig)
 
-    def validate(self) -> "EnvConfig":
-        if self.family != "mixed" and self.family not in FAMILIES:
-            raise ValueError(f"EnvConfig.family = {self.family!r}: choose 'mixed' or one of {', '.join(FAMILIES)}")
-        if self.split not in SPLITS:
-            raise ValueError(f"EnvConfig.split = {self.split!r}: choose one of {', '.join(SPLITS)}")
-        if not isinstance(self.n_crews, int) or isinstance(self.n_crews, bool) or self.n_crews < 1:
-            raise ValueError(f"EnvConfig.n_crews = {self.n_crews!r}: must be an integer >= 1")
-        for name in ("ens_per_mwh", "travel_per_km", "idle_per_crew_h", "violation", "crit_restored"):
-            v = getattr(self.reward, name)
-            if not isinstance(v, (int, float)) or v < 0:
-                raise ValueError(f"RewardWeights.{name} = {v!r}: must be a number >= 0")
-        self.sim_config().validate()
-        return self
+    @property
+    def n_crews(self) -> int:
+        """The number of crews (agents ``crew_0 .. crew_{K-1}``), from :attr:`sim`."""
+        return self.sim.n_crews
 
-    def sim_config(self) -> SimConfig:
-        return replace(self.sim, n_crews=self.n_crews)
+    def validate(self) -> "EnvConfig":
+        if not isinstance(self.feeder, str) or not self.feeder:
+            raise ValueError(f"EnvConfig.feeder = {self.feeder!r}: give a built-in feeder name or a feeder folder")
+        check_family("EnvConfig.family", self.family)
+        check_split("EnvConfig.split", self.split)
+        if not isinstance(self.reward, RewardWeights):
+            raise ValueError(f"EnvConfig.reward = {self.reward!r}: must be a RewardWeights")
+        if not isinstance(self.sim, SimConfig):
+            raise ValueError(f"EnvConfig.sim = {self.sim!r}: must be a SimConfig")
+        self.reward.validate()
+        self.sim.validate()
+        return self

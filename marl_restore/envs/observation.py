@@ -33,10 +33,10 @@ from gymnasium import spaces
 from ..grid.components import CLASS_TABLE
 from ..sim.crews import CrewStatus
 
-__all__ = ["ObservationBuilder", "FEATURES"]
+__all__ = ["ObservationBuilder", "FEATURES", "COLUMNS", "Columns", "TRAVEL_SCALE_H", "SHIFT_SCALE_H",
+           "UNREACHABLE_TRAVEL"]
 
 N_CLS = len(CLASS_TABLE)
-N_STATUS = len(CrewStatus)
 FEATURES = {
     "bus": ("energized", "load_mw", "critical", "source"),
     "component": ("known_damaged", "est_repair_12h", "travel_10h", "reachable", "value_mw", "critical",
@@ -49,7 +49,48 @@ FEATURES = {
     "global": ("t_frac", "unserved_share", "unserved_mw", "crit_out_share", "known_damage_share", "tickets_share",
                "rho", "clock_sin", "clock_cos", "daylight", "due_share"),
 }
-UNREACHABLE_10H = 10.0
+#: travel times are given in units of this many hours (the ``*_10h`` features)
+TRAVEL_SCALE_H = 10.0
+#: shift-scale durations (repair estimates, remaining shift, task left: the ``*_12h`` features)
+SHIFT_SCALE_H = 12.0
+#: the travel feature of an unreachable target (in ``TRAVEL_SCALE_H`` units: 100 h)
+UNREACHABLE_TRAVEL = 10.0
+
+
+class Columns:
+    """Column index of one observation block by feature name: ``COLUMNS["component"].value_mw``.
+
+    ``prefix("cls_")`` is the slice of a one-hot group (its columns are contiguous).
+    """
+
+    def __init__(self, names: tuple[str, ...]):
+        self.names = tuple(names)
+        self.index = {n: i for i, n in enumerate(self.names)}
+
+    def __getattr__(self, name: str) -> int:
+        try:
+            return self.__dict__["index"][name]
+        except KeyError:
+            raise AttributeError(f"no observation feature {name!r}; features: {', '.join(self.names)}") from None
+
+    def prefix(self, prefix: str) -> slice:
+        cols = [i for n, i in self.index.items() if n.startswith(prefix)]
+        if not cols or cols != list(range(cols[0], cols[-1] + 1)):
+            raise KeyError(f"features with prefix {prefix!r} are not one contiguous group")
+        return slice(cols[0], cols[-1] + 1)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __reduce__(self):
+        return (Columns, (self.names,))
+
+
+#: per-block column indices (writers and readers of observations use names, not positions)
+COLUMNS = {block: Columns(names) for block, names in FEATURES.items()}
+BUS, COMP, CREW, SW, GLOB = (COLUMNS[b] for b in ("bus", "component", "crew", "switch", "global"))
+ROAD, EDGE = COLUMNS["road"], COLUMNS["road_edge"]
+_CLS, _SKILL, _STATUS = COMP.prefix("cls_"), CREW.prefix("skill_"), CREW.prefix("status_")
 
 
 class ObservationBuilder:
@@ -75,9 +116,9 @@ class ObservationBuilder:
         }
         # static parts
         self.bus_static = np.zeros(self.shapes["bus"], np.float32)
-        self.bus_static[:, 1] = f.bus_load_kw / 1000.0
-        self.bus_static[:, 2] = f.bus_critical
-        self.bus_static[f.bus_index[f.source_bus], 3] = 1.0
+        self.bus_static[:, BUS.load_mw] = f.bus_load_kw / 1000.0
+        self.bus_static[:, BUS.critical] = f.bus_critical
+        self.bus_static[f.bus_index[f.source_bus], BUS.source] = 1.0
         self.cls_onehot = np.eye(N_CLS, dtype=np.float32)[comps.cls]
         # "critical": the component's section (or service bus) feeds a critical load
         crit_bus = f.bus_critical
@@ -86,10 +127,10 @@ class ObservationBuilder:
         self.comp_critical = np.where(topo.comp_section >= 0, sec_crit[np.maximum(topo.comp_section, 0)],
                                       crit_bus[comps.bus]).astype(np.float32)
         self.road_static = np.zeros(self.shapes["road"], np.float32)
-        self.road_static[:, :2] = roads.xy_km / across
+        self.road_static[:, [ROAD.x, ROAD.y]] = roads.xy_km / across
         self.edge_static = np.zeros(self.shapes["road_edge"], np.float32)
-        self.edge_static[:, 1] = roads.length_km
-        self.edge_static[:, 2] = roads.road_class == 0
+        self.edge_static[:, EDGE.length_km] = roads.length_km
+        self.edge_static[:, EDGE.arterial] = roads.road_class == 0
         self.skills = sim.skills.astype(np.float32)
         self.n_crit = max(1, int(f.topology.load_critical.sum()))
         self.n_c = max(1, n_c)
@@ -117,21 +158,19 @@ class ObservationBuilder:
         K = sim.K
         out = np.zeros(self.shapes["crew"], np.float32)
         nodes = self.crew_nodes() if nodes is None else nodes
-        out[:, :2] = sim.roads.xy_km[nodes] / self.across
-        out[np.arange(K), 2 + sim.status] = 1.0
-        o = 2 + N_STATUS
-        out[:, o:o + N_CLS] = self.skills
-        o += N_CLS
+        out[:, [CREW.x, CREW.y]] = sim.roads.xy_km[nodes] / self.across
+        out[np.arange(K), _STATUS.start + sim.status] = 1.0
+        out[:, _SKILL] = self.skills
         rem = np.where(sim.on_shift, np.maximum(sim.shift_end_h - sim.t, 0.0), 0.0)
-        out[:, o] = rem / 12.0
-        out[:, o + 1] = sim.on_shift
+        out[:, CREW.remaining_shift_12h] = rem / SHIFT_SCALE_H
+        out[:, CREW.on_shift] = sim.on_shift
         if k_self is not None:
-            out[k_self, o + 2] = 1.0
+            out[k_self, CREW.self] = 1.0
         busy = np.isin(sim.status, (CrewStatus.TRAVEL, CrewStatus.REPAIR, CrewStatus.SWITCHING, CrewStatus.RETURNING))
-        out[:, o + 3] = np.where(busy, np.maximum(sim.task_end_h - sim.t, 0.0), 0.0) / 12.0
+        out[:, CREW.task_left_12h] = np.where(busy, np.maximum(sim.task_end_h - sim.t, 0.0), 0.0) / SHIFT_SCALE_H
         due = sim.due_crews()
         if due:
-            out[due, o + 4] = 1.0
+            out[due, CREW.due] = 1.0
         return out
 
     def _global(self) -> np.ndarray:
@@ -144,12 +183,18 @@ class ObservationBuilder:
         sc = sim.scenario
         n_tickets = int(np.sum(sc.damaged & (sc.confirm_h <= sim.t)))
         clock = (sc.clock_h0 + sim.t) % 24.0
-        g = np.array([
-            sim.t / sim.config.horizon_h, unserved / max(net.total_kw, 1e-9), unserved / 1000.0, crit_out,
-            float(net.known.sum()) / self.n_c, n_tickets / self.n_c, sim.rho(),
-            np.sin(2 * np.pi * clock / 24.0), np.cos(2 * np.pi * clock / 24.0), float(7.0 <= clock < 19.0),
-            len(sim.due_crews()) / sim.K,
-        ], dtype=np.float32)
+        g = np.empty(len(GLOB), np.float32)
+        g[GLOB.t_frac] = sim.t / sim.config.horizon_h
+        g[GLOB.unserved_share] = unserved / max(net.total_kw, 1e-9)
+        g[GLOB.unserved_mw] = unserved / 1000.0
+        g[GLOB.crit_out_share] = crit_out
+        g[GLOB.known_damage_share] = float(net.known.sum()) / self.n_c
+        g[GLOB.tickets_share] = n_tickets / self.n_c
+        g[GLOB.rho] = sim.rho()
+        g[GLOB.clock_sin] = np.sin(2 * np.pi * clock / 24.0)
+        g[GLOB.clock_cos] = np.cos(2 * np.pi * clock / 24.0)
+        g[GLOB.daylight] = float(7.0 <= clock < 19.0)
+        g[GLOB.due_share] = len(sim.due_crews()) / sim.K
         return g
 
     # ------------------------------------------------------------------ observation
@@ -159,36 +204,36 @@ class ObservationBuilder:
         comps = self.feeder.components
         L = sim.layout
         bus = self.bus_static.copy()
-        bus[:, 0] = net.state()[0]
+        bus[:, BUS.energized] = net.state()[0]
         t_comp = sim.component_travel_h(k)
         reach = np.isfinite(t_comp)
         comp = np.empty(self.shapes["component"], np.float32)
-        comp[:, 0] = net.known
-        comp[:, 1] = sim.scenario.repair_estimate_h[comps.cls] / 12.0
-        comp[:, 2] = np.where(reach, t_comp / 10.0, UNREACHABLE_10H)
-        comp[:, 3] = reach
-        comp[:, 4] = net.marginal_value_kw() / 1000.0
-        comp[:, 5] = self.comp_critical
+        comp[:, COMP.known_damaged] = net.known
+        comp[:, COMP.est_repair_12h] = sim.scenario.repair_estimate_h[comps.cls] / SHIFT_SCALE_H
+        comp[:, COMP.travel_10h] = np.where(reach, t_comp / TRAVEL_SCALE_H, UNREACHABLE_TRAVEL)
+        comp[:, COMP.reachable] = reach
+        comp[:, COMP.value_mw] = net.marginal_value_kw() / 1000.0
+        comp[:, COMP.critical] = self.comp_critical
         claim = sim.comp_claim
-        comp[:, 6] = (claim >= 0) & (claim != k)
-        comp[:, 7] = claim == k
+        comp[:, COMP.claimed_other] = (claim >= 0) & (claim != k)
+        comp[:, COMP.claimed_self] = claim == k
         if self._blocked_mw is None:
             self._blocked_mw = net.blocked_kw() / 1000.0
-        comp[:, 8] = self._blocked_mw
-        comp[:, 9:] = self.cls_onehot
+        comp[:, COMP.blocked_mw] = self._blocked_mw
+        comp[:, _CLS] = self.cls_onehot
         road = self.road_static.copy()
         nodes = self.crew_nodes()
-        np.add.at(road[:, 2], nodes, 1.0 / sim.K)
+        np.add.at(road[:, ROAD.crews], nodes, 1.0 / sim.K)
         edge = self.edge_static.copy()
-        edge[:, 0] = sim.router.open
+        edge[:, EDGE.open] = sim.router.open
         sw = np.zeros(self.shapes["switch"], np.float32)
         if L.n_switches:
-            sw[:, 0] = net.switch_closed
-            sw[:, 1] = net.switch_toggle_feasible()
-            sw[:, 2] = sim.switch_claim >= 0
+            sw[:, SW.closed] = net.switch_closed
+            sw[:, SW.operable] = net.switch_toggle_feasible()
+            sw[:, SW.claimed] = sim.switch_claim >= 0
             t_sw = t_comp[sim.switch_comp]
-            sw[:, 3] = np.where(np.isfinite(t_sw), t_sw / 10.0, UNREACHABLE_10H)
-            sw[:, 4:7] = net.switch_gain_kw() / 1000.0
+            sw[:, SW.travel_10h] = np.where(np.isfinite(t_sw), t_sw / TRAVEL_SCALE_H, UNREACHABLE_TRAVEL)
+            sw[:, [SW.gain_mw, SW.gain_critical_mw, SW.gain_two_step_mw]] = net.switch_gain_kw() / 1000.0
         obs = {"bus": bus, "component": comp, "road": road, "road_edge": edge, "switch": sw,
                "crew": self._crew_block(k, nodes), "crew_node": nodes.astype(np.float32), "global": self._global()}
         return {"observation": obs, "action_mask": sim.mask(k)}
@@ -197,8 +242,8 @@ class ObservationBuilder:
         sim = self.sim
         net = sim.net
         bus = self.bus_static.copy()
-        bus[:, 0] = net.state()[0]
-        rep = np.nan_to_num(sim.scenario.repair_h, nan=0.0) / 12.0
+        bus[:, BUS.energized] = net.state()[0]
+        rep = np.nan_to_num(sim.scenario.repair_h, nan=0.0) / SHIFT_SCALE_H
         comp = np.stack([net.damaged, net.known, rep * net.damaged, net.marginal_value_kw() / 1000.0], axis=1)
         sw = np.zeros((sim.layout.n_switches, 2), np.float32)
         if sim.layout.n_switches:

@@ -13,7 +13,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from .config import EnvConfig
-from .restore_env import RestorationEnv
+from .restore_env import RestorationEnv, make_config
 
 __all__ = ["RestorationParallelEnv", "parallel_env"]
 
@@ -50,7 +50,7 @@ class RestorationParallelEnv(ParallelEnv):
         return obs
 
     def _infos(self) -> dict:
-        self.aec._set_infos()
+        self.aec.refresh_infos()
         return {a: dict(self.aec.infos[a]) for a in self.agents}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -80,7 +80,7 @@ class RestorationParallelEnv(ParallelEnv):
             if agent in bad:
                 if k in due:
                     sim.apply(k, a)  # the simulator counts the violation and acts as HOLD
-                    self.aec._last_decision_h[agent] = float(sim.t)
+                    self.aec.note_decision(agent)
                 else:
                     sim.count_violation(k, a)
                 continue
@@ -89,7 +89,7 @@ class RestorationParallelEnv(ParallelEnv):
             if a != hold and not sim.mask(k)[a]:
                 continue  # taken by an earlier crew in this joint step: stays due
             sim.apply(k, a)
-            self.aec._last_decision_h[agent] = float(sim.t)
+            self.aec.note_decision(agent)
         acc = sim.advance() if not sim.due_crews() else None
         r = self.config.reward.reward(acc) if acc is not None else 0.0
         rewards = {a: r for a in self.agents}
@@ -111,9 +111,7 @@ class RestorationParallelEnv(ParallelEnv):
         self.aec.close()
 
 
-def parallel_env(feeder: str = "ieee13", n_crews: int = 3, family: str = "mixed", render_mode: str | None = None,
-                 config: EnvConfig | None = None, **kwargs) -> RestorationParallelEnv:
-    """The parallel environment; keyword arguments are :class:`EnvConfig` fields."""
-    if config is None:
-        config = EnvConfig(feeder=str(feeder), n_crews=n_crews, family=family, **kwargs)
-    return RestorationParallelEnv(config, render_mode=render_mode)
+def parallel_env(feeder: str = "ieee13", n_crews: int | None = None, family: str = "mixed",
+                 render_mode: str | None = None, config: EnvConfig | None = None, **kwargs) -> RestorationParallelEnv:
+    """The parallel environment; see :func:`~.restore_env.make_config` for the keyword arguments."""
+    return RestorationParallelEnv(config or make_config(feeder, n_crews, family, **kwargs), render_mode=render_mode)

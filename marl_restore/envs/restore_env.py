@@ -30,6 +30,7 @@ Termination / truncation
 from __future__ import annotations
 
 import functools
+from dataclasses import replace
 
 import numpy as np
 from gymnasium import spaces
@@ -38,14 +39,15 @@ from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
 from ..grid.feeder import load_feeder
-from ..hazards.families import SPLITS
+from ..hazards.families import MIXED_FAMILIES, SPLITS
 from ..hazards.scenario import Scenario, sample_scenario
+from ..sim.config import SimConfig
 from ..sim.simulator import Simulator
-from .config import MIXED_FAMILIES, EnvConfig
+from .config import EnvConfig
 from .observation import ObservationBuilder
 from .render import render_ansi, render_rgb
 
-__all__ = ["RestorationEnv", "env", "raw_env"]
+__all__ = ["RestorationEnv", "env", "raw_env", "make_config"]
 
 
 class RestorationEnv(AECEnv):
@@ -59,7 +61,7 @@ class RestorationEnv(AECEnv):
             raise ValueError(f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
         self.feeder = load_feeder(self.config.feeder)
-        self.sim = Simulator(self.feeder, self.config.sim_config())
+        self.sim = Simulator(self.feeder, self.config.sim)
         self.layout = self.sim.layout
         self.builder = ObservationBuilder(self.sim)
         self.possible_agents = [f"crew_{k}" for k in range(self.config.n_crews)]
@@ -125,10 +127,15 @@ class RestorationEnv(AECEnv):
         self.terminations = {a: False for a in self.agents}
         self.truncations = {a: False for a in self.agents}
         self._last_decision_h = {a: 0.0 for a in self.agents}
-        self._set_infos()
+        self.refresh_infos()
         self._select()
 
-    def _set_infos(self) -> None:
+    def note_decision(self, agent: str) -> None:
+        """Record that ``agent`` decided now (its next ``dt_h`` counts from here)."""
+        self._last_decision_h[agent] = float(self.sim.t)
+
+    def refresh_infos(self) -> None:
+        """Set ``infos`` for the current simulation time."""
         t = float(self.sim.t)
         sc = self.scenario
         self.infos = {a: {"t_h": t, "dt_h": t - self._last_decision_h[a], "scenario_seed": sc.seed,
@@ -161,12 +168,12 @@ class RestorationEnv(AECEnv):
                              f"[0, {self.layout.n_actions})")
         self.sim.apply(k, int(action))  # raises on a masked action (default config) before any change
         self._cumulative_rewards[agent] = 0.0
-        self._last_decision_h[agent] = float(self.sim.t)
+        self.note_decision(agent)
         acc = self.sim.advance() if not self.sim.due_crews() else None
         r = self.config.reward.reward(acc) if acc is not None else 0.0  # violations accrue until then
         self.rewards = {a: r for a in self.agents}
         self._accumulate_rewards()
-        self._set_infos()
+        self.refresh_infos()
         self._select()
         if self.render_mode == "human":
             print(self.render_text())
@@ -191,15 +198,25 @@ class RestorationEnv(AECEnv):
         pass
 
 
-def raw_env(feeder: str = "ieee13", n_crews: int = 3, family: str = "mixed", render_mode: str | None = None,
-            config: EnvConfig | None = None, **kwargs) -> RestorationEnv:
-    """The unwrapped AEC environment; keyword arguments are :class:`EnvConfig` fields."""
-    if config is None:
-        config = EnvConfig(feeder=str(feeder), n_crews=n_crews, family=family, **kwargs)
-    return RestorationEnv(config, render_mode=render_mode)
+def make_config(feeder: str = "ieee13", n_crews: int | None = None, family: str = "mixed", **kwargs) -> EnvConfig:
+    """An :class:`EnvConfig` from keyword arguments: ``n_crews`` sets ``sim.n_crews``; the other
+    keywords are :class:`EnvConfig` fields (``split``, ``reward``, ``sim``)."""
+    sim = kwargs.pop("sim", None)
+    if n_crews is not None:
+        if sim is not None and sim.n_crews != n_crews:
+            raise ValueError(f"n_crews = {n_crews!r} and sim.n_crews = {sim.n_crews!r} disagree: give the crew count "
+                             "once")
+        sim = replace(sim or SimConfig(), n_crews=n_crews)
+    return EnvConfig(feeder=str(feeder), family=family, sim=sim or SimConfig(), **kwargs)
 
 
-def env(feeder: str = "ieee13", n_crews: int = 3, family: str = "mixed", render_mode: str | None = None,
+def raw_env(feeder: str = "ieee13", n_crews: int | None = None, family: str = "mixed",
+            render_mode: str | None = None, config: EnvConfig | None = None, **kwargs) -> RestorationEnv:
+    """The unwrapped AEC environment; see :func:`make_config` for the keyword arguments."""
+    return RestorationEnv(config or make_config(feeder, n_crews, family, **kwargs), render_mode=render_mode)
+
+
+def env(feeder: str = "ieee13", n_crews: int | None = None, family: str = "mixed", render_mode: str | None = None,
         config: EnvConfig | None = None, **kwargs) -> RestorationEnv:
     """The AEC environment (see the module docstring) under PettingZoo's order-enforcing wrapper.
 

@@ -1,8 +1,12 @@
-"""Policies, baselines and evaluation."""
+"""Evaluation: every method on the same scenarios (the runner), statistics, tables and plots.
 
-from .episode import run_episode
-from .heuristics import GreedyValuePolicy, TravelAwarePolicy
-from .policy import HoldPolicy, Policy, RandomPolicy, available_policies, env_info, make_policy, register
+Layer: the top of the library (below only ``cli``); it runs :mod:`marl_restore.policies` on the
+envs and records replays with :mod:`marl_restore.replay`.
+"""
 
-__all__ = ["GreedyValuePolicy", "HoldPolicy", "TravelAwarePolicy", "Policy", "RandomPolicy", "available_policies", "env_info", "make_policy", "register",
-           "run_episode"]
+from .config import EvalConfig, scenario_list
+from .results import save_results
+from .runner import KEY_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, deterministic_columns, evaluate
+
+__all__ = ["EvalConfig", "KEY_COLUMNS", "METRIC_COLUMNS", "TIMING_COLUMNS", "deterministic_columns", "evaluate",
+           "save_results", "scenario_list"]

@@ -11,17 +11,15 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
+from .._atomic import atomic_open
+from ..policies.episode import METRIC, TIMING_METRICS
 from .stats import formatted_summary
 
 __all__ = ["format_table", "format_frame", "render_text", "to_markdown", "box_plots", "BOX_METRICS"]
 
 #: (column, axis label, log scale) of the box plots
-BOX_METRICS: tuple[tuple[str, str, bool], ...] = (
-    ("ens_mwh", "ENS (MWh)", False),
-    ("crit_t95_min", "Critical t95 (min)", False),
-    ("travel_km", "Travel (km)", False),
-    ("runtime_ms_per_replan", "Runtime per replan (ms)", True),
-)
+BOX_METRICS: tuple[tuple[str, str, bool], ...] = tuple(
+    (m, METRIC[m].header, m in TIMING_METRICS) for m in ("ens_mwh", "crit_t95_min", "travel_km", "runtime_ms_per_replan"))
 
 
 def _flat(frame: pd.DataFrame) -> pd.DataFrame:
@@ -73,11 +71,10 @@ def render_text(table: Table, width: int = 160) -> str:
 def box_plots(df: pd.DataFrame, path: str | Path,
               metrics: Sequence[tuple[str, str, bool]] = BOX_METRICS, title: str | None = None) -> Path:
     """One PNG with a box plot per metric (ENS, crit t95, travel, runtime per replan) by method."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # lazy: matplotlib is slow to import
+    from matplotlib.figure import Figure  # lazy: as above
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     metrics = [m for m in metrics if m[0] in df.columns]
     methods = list(dict.fromkeys(df["method"]))
     ncol = 2 if len(metrics) > 1 else 1
@@ -103,5 +100,6 @@ def box_plots(df: pd.DataFrame, path: str | Path,
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, dpi=120, format="png")
     return path

@@ -14,19 +14,16 @@ import numpy as np
 import pandas as pd
 from scipy import stats as _st
 
+from ..policies.episode import METRIC
+
 __all__ = ["SUMMARY_METRICS", "summary_table", "formatted_summary", "per_family_table", "per_feeder_table",
            "paired_comparison", "format_paired", "iqm", "iqm_bootstrap_ci", "iqm_table", "fmt_num",
            "SCENARIO_KEYS"]
 
 #: (column, header) of the summary table, as in Table II of the paper (plus replans and violations)
-SUMMARY_METRICS: tuple[tuple[str, str], ...] = (
-    ("ens_mwh", "ENS (MWh)"),
-    ("crit_t95_min", "Crit. t95 (min)"),
-    ("travel_km", "Travel (km)"),
-    ("runtime_ms_per_replan", "Runtime/replan (ms)"),
-    ("replans", "Replans"),
-    ("violations", "Violations"),
-)
+SUMMARY_METRICS: tuple[tuple[str, str], ...] = tuple(
+    (m, METRIC[m].header) for m in ("ens_mwh", "crit_t95_min", "travel_km", "runtime_ms_per_replan", "replans",
+                                    "violations"))
 
 #: columns that identify one scenario (rows of different methods pair on these)
 SCENARIO_KEYS = ("feeder", "n_crews", "family", "seed")

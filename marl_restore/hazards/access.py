@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marl_restore.hazards.fragility import lognormal_fragility, union_probability
+from .fragility import lognormal_fragility, union_probability
 
 __all__ = [
     "ROAD_WIND_V50_MPS",

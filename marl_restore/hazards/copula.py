@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ndtr
 
-from marl_restore.hazards.flood import cholesky_jitter, pairwise_distance_km
+from ._spatial import cholesky_jitter, pairwise_distance_km
 
 __all__ = ["copula_correlation", "sample_correlated_bernoulli"]
 

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["FAMILIES", "FamilySpec", "family_spec", "SPLITS", "split_seeds", "CATEGORY_DP_HPA"]
+__all__ = ["FAMILIES", "FamilySpec", "family_spec", "SPLITS", "split_seeds", "CATEGORY_DP_HPA", "MIXED_FAMILIES",
+           "mixed_family", "check_family", "check_split"]
 
 #: central pressure deficit range (hPa) per Saffir-Simpson category, p_env = 1013 hPa
 CATEGORY_DP_HPA = {2: (34.0, 48.0), 3: (49.0, 68.0), 4: (69.0, 93.0), 5: (94.0, 115.0)}
@@ -111,3 +112,27 @@ def split_seeds(split: str, n: int, start: int = 0) -> np.ndarray:
     if n < 0 or start < 0 or lo + start + n > hi:
         raise ValueError(f"split {split!r} holds {hi - lo} seeds; asked for {n} from offset {start}")
     return np.arange(lo + start, lo + start + n, dtype=np.int64)
+
+
+#: ``family="mixed"`` means these in equal shares (the paper's mixed test set)
+MIXED_FAMILIES = ("hurricane", "flood", "combined", "shifted")
+
+
+def mixed_family(family: str, i: int) -> str:
+    """The family of the ``i``-th scenario of a list: ``family`` itself, or for ``"mixed"`` the
+    ``i``-th of :data:`MIXED_FAMILIES`, cycling (so the families come in equal shares)."""
+    return MIXED_FAMILIES[int(i) % len(MIXED_FAMILIES)] if family == "mixed" else family
+
+
+def check_family(owner: str, family, mixed: bool = True) -> None:
+    """Raise ``ValueError`` naming ``owner`` (e.g. ``"EnvConfig.family"``) unless ``family`` is valid."""
+    ok = (mixed and family == "mixed") or (isinstance(family, str) and family in FAMILIES)
+    if not ok:
+        choices = ("'mixed' or one of " if mixed else "one of ") + ", ".join(FAMILIES)
+        raise ValueError(f"{owner} = {family!r}: choose {choices}")
+
+
+def check_split(owner: str, split) -> None:
+    """Raise ``ValueError`` naming ``owner`` unless ``split`` is a seed split."""
+    if not (isinstance(split, str) and split in SPLITS):
+        raise ValueError(f"{owner} = {split!r}: choose one of {', '.join(SPLITS)}")

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._spatial import cholesky_jitter, pairwise_distance_km, points_km
+
 __all__ = [
     "pairwise_distance_km",
     "exponential_covariance",
@@ -16,24 +18,6 @@ __all__ = [
     "FloodBaseline",
     "flood_depth_m",
 ]
-
-#: Relative diagonal jitter added before the Cholesky factorisation.
-JITTER = 1e-10
-
-
-def _points(xy_km) -> np.ndarray:
-    xy = np.asarray(xy_km, dtype=float)
-    if xy.ndim != 2 or xy.shape[1] != 2:
-        raise ValueError(f"xy_km must have shape (n, 2), got {xy.shape}")
-    return xy
-
-
-def pairwise_distance_km(xy_km) -> np.ndarray:
-    """Euclidean distance matrix (km) between points of shape (n, 2)."""
-    xy = _points(xy_km)
-    d = xy[:, None, :] - xy[None, :, :]
-    return np.hypot(d[..., 0], d[..., 1])
-
 
 def exponential_covariance(xy_km, sigma_m, ell_km) -> np.ndarray:
     """Exponential covariance ``sigma^2 exp(-h / ell)`` between sites.
@@ -51,13 +35,6 @@ def exponential_covariance(xy_km, sigma_m, ell_km) -> np.ndarray:
     if not ell_km > 0:
         raise ValueError(f"ell_km must be > 0, got {ell_km}")
     return sigma_m**2 * np.exp(-pairwise_distance_km(xy_km) / ell_km)
-
-
-def cholesky_jitter(cov: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factor of ``cov + jitter * mean(diag) * I``."""
-    n = cov.shape[0]
-    scale = float(np.mean(np.diag(cov))) if n else 0.0
-    return np.linalg.cholesky(cov + JITTER * max(scale, 1e-300) * np.eye(n))
 
 
 def sample_gp_m(rng: np.random.Generator, xy_km, sigma_m, ell_km, size=None) -> np.ndarray:
@@ -108,7 +85,7 @@ class FloodBaseline:
 
     def distance_km(self, xy_km) -> np.ndarray:
         """Perpendicular distance (km) from each site to the channel line."""
-        xy = _points(xy_km)
+        xy = points_km(xy_km)
         h = np.deg2rad(self.heading_deg)
         dx, dy = xy[:, 0] - self.x0_km, xy[:, 1] - self.y0_km
         return np.abs(dx * np.sin(h) - dy * np.cos(h))

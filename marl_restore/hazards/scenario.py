@@ -26,6 +26,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from ..grid.components import CLASS_TABLE
+from ..grid.feeder import load_feeder
 from .access import RhoSchedule, road_closure_probability, sample_road_closures
 from .copula import sample_correlated_bernoulli
 from .discovery import DiscoveryRate, clear_time_h, sample_arrival_times
@@ -35,7 +36,8 @@ from .fragility import lognormal_fragility, union_probability
 from .repair import sample_repair_times_h, truncated_lognormal_mean_h
 from .wind import GUST_FACTOR, StormTrack, holland_b_h08, site_wind_timeseries_mps, vw08_rm_median_km, vw08_sigma_ln_rm
 
-__all__ = ["HazardParams", "Scenario", "sample_scenario", "P_ENV_HPA", "WIND_TIMES_H"]
+__all__ = ["HazardParams", "Scenario", "sample_scenario", "P_ENV_HPA", "WIND_TIMES_H", "DEFAULT_HORIZON_H",
+           "DEFAULT_SHIFT_H"]
 
 P_ENV_HPA = 1013.0
 #: storm times (h, relative to the closest approach) at which site winds are evaluated
@@ -75,6 +77,11 @@ class HazardParams:
         if self.flood is None:
             return np.zeros(len(xy_km))
         return np.maximum(0.0, self.flood.depth_m(xy_km) - self.freeboard_m)
+
+
+#: the default episode horizon (7 days) and shift length (the paper's 12 h): the one source of both
+DEFAULT_HORIZON_H = 168.0
+DEFAULT_SHIFT_H = 12.0
 
 
 def _frozen(a) -> np.ndarray:
@@ -188,8 +195,8 @@ def _load_profile(rng: np.random.Generator, clock_h0: float, horizon_h: float) -
     return rng.uniform(0.85, 1.0) * shape
 
 
-def sample_scenario(feeder, family: str, seed: int, *, horizon_h: float = 168.0, shift_h: float = 12.0,
-                    known_share: float = 0.3) -> Scenario:
+def sample_scenario(feeder, family: str, seed: int, *, horizon_h: float = DEFAULT_HORIZON_H,
+                    shift_h: float = DEFAULT_SHIFT_H, known_share: float = 0.3) -> Scenario:
     """Sample the scenario ``(feeder, family, seed)``; see the module docstring.
 
     Args:
@@ -200,8 +207,6 @@ def sample_scenario(feeder, family: str, seed: int, *, horizon_h: float = 168.0,
         shift_h: repair durations are truncated to this length.
         known_share: share of the damage known at t=0 (parameters.md section 6).
     """
-    from ..grid.feeder import load_feeder
-
     feeder = load_feeder(feeder)
     spec = family_spec(family)
     if int(seed) != seed or seed < 0:

@@ -28,7 +28,7 @@ import torch
 from torch import Tensor
 from torch_geometric.data import Batch, HeteroData
 
-from ..envs.observation import FEATURES
+from ..envs.observation import COLUMNS, FEATURES
 
 __all__ = ["GraphBuilder", "NODE_DIMS", "MESSAGE_EDGE_TYPES", "EDGE_ATTR_TYPES", "PAIR_COLUMNS", "SWITCH_DIM",
            "GLOBAL_DIM", "EDGE_ATTR_DIM", "node_batch", "node_counts", "collate"]
@@ -44,7 +44,7 @@ NODE_DIMS = {
     "crew": len(FEATURES["crew"]),
 }
 #: component feature columns used as (acting crew, component) pair features by the actor
-PAIR_COLUMNS = tuple(FEATURES["component"].index(c) for c in
+PAIR_COLUMNS = tuple(getattr(COLUMNS["component"], c) for c in
                      ("travel_10h", "est_repair_12h", "value_mw", "critical", "reachable"))
 #: edge types the encoder passes messages over
 MESSAGE_EDGE_TYPES = (

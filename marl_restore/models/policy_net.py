@@ -11,10 +11,10 @@ from torch_geometric.data import Batch, HeteroData
 from .actor import CrewActor, assemble_actions, masked_distribution, select_actions
 from .critic import CentralCritic
 from .encoder import HeteroEncoder
-from .graph import GLOBAL_DIM, GraphBuilder, SWITCH_EDGE, node_batch, node_counts
+from .graph import GLOBAL_DIM, SWITCH_EDGE, node_batch, node_counts
 from .memory import CrewMemory
 
-__all__ = ["PolicyOutput", "RestorationPolicyNet", "GraphPolicy"]
+__all__ = ["PolicyOutput", "RestorationPolicyNet"]
 
 
 class PolicyOutput(NamedTuple):
@@ -113,35 +113,3 @@ class RestorationPolicyNet(nn.Module):
     def __repr__(self) -> str:
         c = self.config()
         return f"{self.__class__.__name__}(" + ", ".join(f"{k}={v!r}" for k, v in c.items()) + ")"
-
-
-class GraphPolicy:
-    """:class:`~marl_restore.eval.policy.Policy` adapter around a :class:`RestorationPolicyNet`.
-
-    ``reset(env_info)`` builds the :class:`GraphBuilder` from ``env_info["graph_edges"]`` and zeroes
-    every crew's memory; ``act(observation, agent)`` returns an int action (greedy by default).
-    """
-
-    name = "gnn"
-
-    def __init__(self, net: RestorationPolicyNet, greedy: bool = True, temperature: float = 1.0, seed: int = 0):
-        self.net = net.eval()
-        self.greedy, self.temperature = greedy, temperature
-        self.generator = torch.Generator().manual_seed(seed)
-        self.builder: GraphBuilder | None = None
-        self.h: Tensor | None = None
-
-    def reset(self, env_info: dict) -> None:
-        K = int(env_info["n_crews"])
-        self.builder = GraphBuilder(env_info["graph_edges"], K)
-        self.h = self.net.initial_state(K)
-
-    def act(self, observation: dict, agent: str) -> int:
-        k = int(str(agent).rsplit("_", 1)[-1])
-        data = self.builder.build(observation, k)
-        a, _, _, h = self.net.act(data, self.h[k:k + 1], self.greedy, self.temperature, self.generator)
-        self.h[k] = h[0]
-        return int(a[0])
-
-    def __repr__(self) -> str:
-        return f"{self.__class__.__name__}({self.net!r}, greedy={self.greedy})"

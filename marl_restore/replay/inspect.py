@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..sim.metrics import hourly_integral
+from ..sim.metrics import critical_t95_min, hourly_integral
 from .format import read_episode
 
 __all__ = ["Replay", "load_replay", "crew_intervals"]
@@ -68,7 +68,7 @@ class Replay:
             back = np.flatnonzero(col[out[0]:])
             t_back = float(st["t_h"].iloc[out[0] + back[0]]) if len(back) else t_end
             durations.append(t_back - t_out)
-        t95 = float(np.percentile(durations, 95) * 60.0) if durations else 0.0
+        t95 = critical_t95_min(durations)
         travel = float(st["travel_km"].iloc[-1]) if len(st) else 0.0
         n_dec = len(self.decisions)
         replans = int(self.decisions["t_h"].nunique()) if n_dec else 0

@@ -19,6 +19,7 @@ from pettingzoo.utils.wrappers import BaseWrapper
 
 from .. import __version__
 from ..grid.components import CLASS_NAMES
+from ..policies import GreedyValuePolicy, env_info, run_episode
 from ..sim.crews import CrewStatus
 from .format import write_episode
 
@@ -43,9 +44,8 @@ class RecordingEnv(BaseWrapper):
         self.label = label
         self._explainer = None
         self.written: list[Path] = []
-        from ..eval.heuristics import GreedyValuePolicy
-
         self._greedy = GreedyValuePolicy()
+        self._last_obs: tuple[str, dict] | None = None
 
     def set_explainer(self, policy) -> None:
         """Use ``policy.explain(observation, agent)`` for probabilities and values, if it has one."""
@@ -57,12 +57,16 @@ class RecordingEnv(BaseWrapper):
         options["record"] = True
         self.env.reset(seed=seed, options=options)
         u = self.env.unwrapped
-        from ..eval.policy import env_info
-
         self._greedy.reset(env_info(u))
+        self._last_obs = None
         self._decisions: list[dict] = []
         self._reward_since = {a: 0.0 for a in u.possible_agents}
         self._written = False
+
+    def observe(self, agent):
+        obs = self.env.observe(agent)
+        self._last_obs = (agent, obs)  # the very object the policy sees: its explain() reuses the forward
+        return obs
 
     @property
     def _sim(self):
@@ -84,7 +88,8 @@ class RecordingEnv(BaseWrapper):
         u = self.env.unwrapped
         sim = self._sim
         k = u.agent_index[agent]
-        obs = u.observe(agent)
+        last = self._last_obs
+        obs = last[1] if last is not None and last[0] == agent else u.observe(agent)
         mask = obs["action_mask"]
         kind, i = u.layout.decode(action)
         node, _, _ = sim.origin(k)
@@ -152,8 +157,6 @@ class RecordingEnv(BaseWrapper):
 
 def record_episode(env, policy, target, label: str, options: dict | None = None, on_step=None) -> tuple[dict, Path]:
     """Run and record one episode of ``policy``; returns ``(metrics, path)``."""
-    from ..eval.episode import run_episode
-
     rec = RecordingEnv(env, target, label)
     rec.set_explainer(policy)
     metrics = run_episode(rec, policy, options=options, on_step=on_step)

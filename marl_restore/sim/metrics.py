@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Accrual", "EpisodeMetrics", "hourly_integral"]
+__all__ = ["Accrual", "EpisodeMetrics", "hourly_integral", "critical_t95_min"]
 
 
 def hourly_integral(mult: np.ndarray, cum: np.ndarray, t0: float, t1: float) -> float:
@@ -28,6 +28,12 @@ def hourly_integral(mult: np.ndarray, cum: np.ndarray, t0: float, t1: float) -> 
         return cum[k] + (t - k) * mult[k]
 
     return c(t1) - c(t0)
+
+
+def critical_t95_min(durations_h) -> float:
+    """95th percentile (linear interpolation) of critical-load outage durations, in minutes; 0 if none."""
+    d = np.asarray(durations_h, float)
+    return float(np.percentile(d, 95) * 60.0) if len(d) else 0.0
 
 
 @dataclass
@@ -60,7 +66,6 @@ class EpisodeMetrics:
     reroutes: int = 0
     switch_ops: int = 0
     decision_times: set = field(default_factory=set)
-    runtime_ms: list = field(default_factory=list)
     repairs: list = field(default_factory=list)
 
     def __post_init__(self):
@@ -100,15 +105,14 @@ class EpisodeMetrics:
 
     @property
     def crit_t95_min(self) -> float:
-        times = self.critical_times_h()
-        return float(np.percentile(times, 95) * 60.0) if len(times) else 0.0
+        return critical_t95_min(self.critical_times_h())
 
     @property
     def replans(self) -> int:
         return len(self.decision_times)
 
     def summary(self) -> dict:
-        rt = np.asarray(self.runtime_ms, float)
+        """The deterministic episode metrics (policy timings are the episode runner's)."""
         return {
             "ens_mwh": float(self.ens_mwh),
             "crit_t95_min": self.crit_t95_min,
@@ -122,6 +126,4 @@ class EpisodeMetrics:
             "switch_ops": self.switch_ops,
             "repairs": len(self.repairs),
             "hours": self.t_end_h,
-            "runtime_ms_per_decision": float(rt.mean()) if len(rt) else float("nan"),
-            "runtime_ms_per_replan": float(rt.sum() / max(self.replans, 1)) if len(rt) else float("nan"),
         }

@@ -1,22 +1,22 @@
-"""MAPPO training: semi-MDP GAE, rollouts in worker processes, the training loop, checkpoints.
+"""MAPPO training: semi-MDP GAE, rollouts in worker processes, the training loop.
 
-``config``, ``gae`` and ``cli`` import no torch; the checkpoint and training names load torch on
-first use (so ``marl-restore --help`` stays fast).
+Layer: above ``policies`` (rollouts play episodes with :func:`marl_restore.policies.run_episode`),
+beside ``replay``, below ``eval`` and ``cli``. ``config``, ``gae`` and ``cli`` import no torch; the
+training names load torch on first use (so ``marl-restore --help`` stays fast). Checkpoints are
+:mod:`marl_restore.models.checkpoint`.
 """
 
 from importlib import import_module
 
-from .config import TrainConfig
+from .config import EXPERTS, TrainConfig
 from .gae import compute_gae
 
-__all__ = ["CheckpointError", "TrainConfig", "compute_gae", "load_checkpoint", "load_model", "save_checkpoint",
-           "train"]
+__all__ = ["EXPERTS", "TrainConfig", "compute_gae", "train"]
 
-_LAZY = {"CheckpointError": "checkpoint", "load_checkpoint": "checkpoint", "load_model": "checkpoint",
-         "save_checkpoint": "checkpoint", "train": "mappo"}
+_LAZY = {"train": "mappo"}
 
 
 def __getattr__(name):
-    if name in _LAZY:
+    if name in _LAZY:  # lazy: training loads torch
         return getattr(import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -4,29 +4,37 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..sim.config import MAX_CREWS
 from .config import TrainConfig
 
-__all__ = ["parse_crews", "parse_feeders", "train_cli"]
+__all__ = ["parse_crews", "parse_feeders", "format_crews", "train_cli"]
 
 
 def parse_crews(text: str) -> tuple[int, ...]:
     """``"6"`` -> (6,), ``"3-9"`` -> (3, ..., 9), ``"3,5,7"`` -> (3, 5, 7)."""
-    out: list[int] = []
+    out: set[int] = set()
     try:
         for part in str(text).split(","):
             part = part.strip()
-            if "-" in part:
-                lo, hi = (int(x) for x in part.split("-", 1))
-                if lo > hi:
-                    raise ValueError
-                out.extend(range(lo, hi + 1))
-            else:
-                out.append(int(part))
-    except ValueError:
+            lo, hi = (int(x) for x in part.split("-", 1)) if "-" in part else (int(part), int(part))
+            if lo > hi:
+                raise ValueError
+            if lo < 1 or hi > MAX_CREWS:
+                raise ValueError(f"--crews {text!r}: crew counts must lie in [1, {MAX_CREWS}]")
+            out.update(range(lo, hi + 1))
+    except ValueError as exc:
+        if str(exc).startswith("--crews"):
+            raise
         raise ValueError(f"--crews {text!r}: expected a count (6), a range (3-9) or a list (3,5,7)") from None
-    if not out or min(out) < 1:
-        raise ValueError(f"--crews {text!r}: crew counts must be >= 1")
-    return tuple(sorted(set(out)))
+    return tuple(sorted(out))
+
+
+def format_crews(crews: tuple[int, ...]) -> str:
+    """The inverse of :func:`parse_crews`: ``(3, 4, 5, 6)`` -> ``"3-6"``, ``(3, 5)`` -> ``"3,5"``."""
+    ks = sorted(set(crews))
+    if len(ks) > 2 and ks == list(range(ks[0], ks[-1] + 1)):
+        return f"{ks[0]}-{ks[-1]}"
+    return ",".join(str(k) for k in ks)
 
 
 def parse_feeders(text: str) -> tuple[str, ...]:
@@ -37,19 +45,19 @@ def parse_feeders(text: str) -> tuple[str, ...]:
     return feeders
 
 
-def train_cli(feeder: str = "ieee13", crews: str = "3", family: str = "mixed", updates: int = 100,
-              out: str | Path = "runs/mappo", resume: bool = False, workers: int = 2,
-              episodes_per_update: int = 8, seed: int = 0, bc_warmstart_updates: int = 0, curriculum: bool = False,
-              eval_every: int = 10, eval_scenarios: int = 8, horizon_h: float = 168.0, progress: bool = True,
-              command: str | None = None, init_from: str | None = None, **overrides) -> Path:
-    """Build a :class:`TrainConfig` from command-line strings and train; returns the best checkpoint.
+def train_cli(out: str | Path = "runs/mappo", feeder: str | None = None, crews: str | None = None,
+              resume: bool = False, progress: bool = True, command: str | None = None, init_from: str | None = None,
+              **fields) -> Path:
+    """Build a :class:`TrainConfig` from command-line values and train; returns the best checkpoint.
 
-    ``overrides`` are further :class:`TrainConfig` fields (``lr=1e-4``, ``hidden=128``, ...).
+    ``feeder`` and ``crews`` are the command-line strings (``"ieee13,ieee123"``, ``"3-9"``); None
+    keeps the :class:`TrainConfig` default. ``fields`` are further :class:`TrainConfig` fields.
     """
-    cfg = TrainConfig(feeders=parse_feeders(feeder), crews=parse_crews(crews), family=family, updates=updates,
-                      workers=workers, episodes_per_update=episodes_per_update, seed=seed,
-                      bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
-                      eval_scenarios=eval_scenarios, horizon_h=horizon_h, **overrides).validate()
-    from .mappo import train  # keeps `marl-restore --help` free of torch imports
+    if feeder is not None:
+        fields["feeders"] = parse_feeders(feeder)
+    if crews is not None:
+        fields["crews"] = parse_crews(crews)
+    cfg = TrainConfig(**fields).validate()
+    from .mappo import train  # lazy: keeps `marl-restore --help` free of torch imports
 
     return train(cfg, out, resume=resume, progress=progress, command=command, init_from=init_from)

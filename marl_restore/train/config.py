@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 
-from ..envs.config import RewardWeights
-from ..hazards.families import FAMILIES
+from ..envs.config import EnvConfig, RewardWeights
+from ..hazards.families import check_family
+from ..policies.heuristics import EXPERTS
+from ..sim.config import MAX_CREWS, SimConfig
 
 __all__ = ["TrainConfig", "EXPERTS"]
-
-#: heuristics the behaviour-cloning warm start can imitate
-EXPERTS = ("switch-greedy", "greedy-value", "travel-aware")
 
 
 @dataclass(frozen=True)
@@ -63,9 +62,9 @@ class TrainConfig:
             compounding error of cloning on the expert's states only.
     """
 
-    feeders: tuple[str, ...] = ("ieee13",)
-    crews: tuple[int, ...] = (3,)
-    family: str = "mixed"
+    feeders: tuple[str, ...] = (EnvConfig.feeder,)
+    crews: tuple[int, ...] = (3, 4, 5, 6, 7, 8, 9)
+    family: str = EnvConfig.family
     updates: int = 100
     episodes_per_update: int = 8
     workers: int = 2
@@ -91,7 +90,7 @@ class TrainConfig:
     eval_scenarios: int = 8
     eval_crews: tuple[int, ...] = ()
     seed: int = 0
-    horizon_h: float = 168.0
+    horizon_h: float = SimConfig.horizon_h
     curriculum: bool = False
     bc_warmstart_updates: int = 0
     temperature: float = 1.0
@@ -108,12 +107,12 @@ class TrainConfig:
 
         if not isinstance(self.feeders, tuple) or not self.feeders or not all(isinstance(f, str) and f for f in self.feeders):
             bad("feeders", "must be a non-empty tuple of feeder names or folders, e.g. ('ieee13',)")
-        if not isinstance(self.crews, tuple) or not self.crews or not all(is_int(k) and k >= 1 for k in self.crews):
-            bad("crews", "must be a non-empty tuple of integers >= 1, e.g. (3, 4, 5)")
+        if not isinstance(self.crews, tuple) or not self.crews or not all(is_int(k) and 1 <= k <= MAX_CREWS
+                                                                          for k in self.crews):
+            bad("crews", f"must be a non-empty tuple of integers in [1, {MAX_CREWS}], e.g. (3, 4, 5)")
         if not isinstance(self.eval_crews, tuple) or not all(is_int(k) and k >= 1 for k in self.eval_crews):
             bad("eval_crews", "must be a tuple of integers >= 1 (empty: derived from crews)")
-        if self.family != "mixed" and self.family not in FAMILIES:
-            bad("family", f"choose 'mixed' or one of {', '.join(FAMILIES)}")
+        check_family("TrainConfig.family", self.family)
         for name in ("updates", "episodes_per_update", "epochs", "minibatch_size", "chunk_len", "hidden", "layers",
                      "gru_hidden"):
             if not is_int(getattr(self, name)) or getattr(self, name) < 1:
@@ -143,6 +142,8 @@ class TrainConfig:
             bad("conv", "choose 'sage' or 'gatv2'")
         if not isinstance(self.reward, RewardWeights):
             bad("reward", "must be a marl_restore.envs.config.RewardWeights")
+        self.reward.validate()
+        self.env_config(self.feeders[0], self.crews[0]).sim.validate()
         if self.minibatch_size < self.chunk_len:
             bad("minibatch_size", f"must be >= chunk_len ({self.chunk_len})")
         return self
@@ -169,6 +170,11 @@ class TrainConfig:
         if isinstance(kw.get("reward"), dict):
             kw["reward"] = RewardWeights(**kw["reward"])
         return cls(**kw)
+
+    def env_config(self, feeder: str, n_crews: int) -> EnvConfig:
+        """The environment of a training or validation episode on ``feeder`` with ``n_crews`` crews."""
+        return EnvConfig(feeder=feeder, family="mixed", split="train", reward=self.reward,
+                         sim=replace(SimConfig(), n_crews=int(n_crews), horizon_h=float(self.horizon_h)))
 
     def resolved_eval_crews(self) -> tuple[int, ...]:
         if self.eval_crews:

@@ -25,9 +25,10 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 
 from .. import __version__
+from .._atomic import atomic_open
 from ..models.graph import GraphBuilder, collate
 from ..models.policy_net import RestorationPolicyNet
-from .checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+from ..models.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
 from .config import TrainConfig
 from .gae import compute_gae
 from .rollout import RolloutPool, eval_tasks, graph_edges_for, sample_tasks
@@ -96,20 +97,20 @@ class RolloutBatch:
 _BUILDERS: dict = {}
 
 
-def _builder(feeder: str, K: int, env_settings: dict) -> GraphBuilder:
+def _builder(cfg: TrainConfig, feeder: str, K: int) -> GraphBuilder:
     key = (feeder, K)
     if key not in _BUILDERS:
-        _BUILDERS[key] = GraphBuilder(graph_edges_for(feeder, K, env_settings), K)
+        _BUILDERS[key] = GraphBuilder(graph_edges_for(cfg, feeder, K), K)
     return _BUILDERS[key]
 
 
-def build_batch(results: list[dict], cfg: TrainConfig, vnorm: RunningMeanStd, env_settings: dict) -> RolloutBatch:
+def build_batch(results: list[dict], cfg: TrainConfig, vnorm: RunningMeanStd) -> RolloutBatch:
     """GAE per crew trajectory (values de-normalised first), decision graphs, chunks."""
     graphs, chunks, cols = [], [], {k: [] for k in ("action", "expert", "logp", "value", "h_in", "active")}
     advs, rets, vreal = [], [], []
     for res in results:
         for tr in res["trajectories"]:
-            b = _builder(tr["feeder"], tr["n_crews"], env_settings)
+            b = _builder(cfg, tr["feeder"], tr["n_crews"])
             start = len(graphs)
             graphs.extend(b.build(o, tr["agent"]) for o in tr["obs"])
             v = vnorm.denormalize(tr["value"].astype(np.float64))
@@ -212,9 +213,9 @@ def ppo_update(net, optimizer, batch: RolloutBatch, cfg: TrainConfig, vnorm: Run
     return out
 
 
-def evaluate_policy(pool: RolloutPool, net, cfg: TrainConfig, env_settings: dict) -> dict:
+def evaluate_policy(pool: RolloutPool, net, cfg: TrainConfig) -> dict:
     """Greedy episodes on the validation seeds: mean team reward and mean ENS."""
-    res = pool.run(net, eval_tasks(cfg), env_settings, 1.0, 1.0)
+    res = pool.run(net, eval_tasks(cfg), cfg)
     return {"reward": float(np.mean([r["metrics"]["reward"] for r in res])),
             "ens_mwh": float(np.mean([r["metrics"]["ens_mwh"] for r in res])),
             "episodes": res}
@@ -276,8 +277,8 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         raise FileExistsError(f"{out}: run directory exists and is not empty; pass resume=True (--resume) to "
                               "continue it from last.pt, or choose a new --out")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps({"marl_restore_version": __version__, "train_config": cfg.to_dict()},
-                                                indent=2) + "\n")
+    with atomic_open(out / "config.json", "w", encoding="utf-8") as fh:
+        fh.write(json.dumps({"marl_restore_version": __version__, "train_config": cfg.to_dict()}, indent=2) + "\n")
     cmd = command if command is not None else shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]])
     with open(out / "command.txt", "a") as fh:
         fh.write(cmd + "\n")
@@ -301,8 +302,6 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         vnorm.load(ck["extra"]["value_norm"])
         start = int(ck["update"]) + 1
         best = -math.inf if ck["best_metric"] is None else float(ck["best_metric"])
-    env_settings = {"reward": {k: float(v) for k, v in cfg.reward.__dict__.items()}, "horizon_h": float(cfg.horizon_h),
-                    "expert": cfg.expert}
     tb = out / "tb"
     writer = SummaryWriter(str(tb))
     print(f"TensorBoard logs: {tb}  (tensorboard --logdir {tb})")
@@ -315,7 +314,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
 
     def validate(step: int) -> dict:
         """Greedy episodes on the validation seeds, logged at ``step``."""
-        ev = evaluate_policy(pool, net, cfg, env_settings)
+        ev = evaluate_policy(pool, net, cfg)
         writer.add_scalar("eval/reward", ev["reward"], step)
         writer.add_scalar("eval/ens_mwh", ev["ens_mwh"], step)
         return ev
@@ -328,9 +327,8 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
             bt = bar.add_task("bc", total=cfg.bc_warmstart_updates, info="behaviour cloning") if bar else None
             for i in range(1, cfg.bc_warmstart_updates + 1):
                 learner_acts = cfg.dagger and (i > 1 or init_from is not None)
-                results = pool.run(net, sample_tasks(cfg, i, mode="sample" if learner_acts else "expert"),
-                                   env_settings, cfg.temperature, cfg.reward_scale)
-                batch = build_batch(results, cfg, vnorm, env_settings)
+                results = pool.run(net, sample_tasks(cfg, i, mode="sample" if learner_acts else "expert"), cfg)
+                batch = build_batch(results, cfg, vnorm)
                 vnorm.update(batch.returns.numpy())
                 st = ppo_update(net, optimizer, batch, cfg, vnorm, 0.0, rng, bc=True)
                 writer.add_scalar("bc/cross_entropy", st["policy"], i)
@@ -345,9 +343,9 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         task = bar.add_task("ppo", total=cfg.updates, completed=start - 1, info="") if bar else None
         for update in range(start, cfg.updates + 1):
             t0 = time.perf_counter()
-            results = pool.run(net, sample_tasks(cfg, update), env_settings, cfg.temperature, cfg.reward_scale)
+            results = pool.run(net, sample_tasks(cfg, update), cfg)
             t_collect = time.perf_counter() - t0
-            batch = build_batch(results, cfg, vnorm, env_settings)
+            batch = build_batch(results, cfg, vnorm)
             vnorm.update(batch.returns.numpy())
             ent_coef = cfg.entropy_coef(update)
             st = ppo_update(net, optimizer, batch, cfg, vnorm, ent_coef, rng)

@@ -1,8 +1,9 @@
 """Episode collection for MAPPO in CPU worker processes.
 
-Each worker keeps one environment (plus its :class:`~marl_restore.models.GraphBuilder` and a
-expert heuristic, ``TrainConfig.expert``) per (feeder, K, horizon) and receives the current weights with every
-batch of tasks. An episode yields one trajectory per crew, at that crew's decision epochs:
+Each worker keeps one environment (plus its :class:`~marl_restore.models.GraphBuilder` and the
+expert heuristic, ``TrainConfig.expert``) per environment configuration and receives the current
+weights with every batch of tasks. An episode is played by :func:`~marl_restore.policies.run_episode`
+with the network (or the expert) as the policy. An episode yields one trajectory per crew, at that crew's decision epochs:
 observation, action, log-prob, value, GRU state ``h_in``, the team reward accrued until the
 crew's next decision (AEC ``last()`` at its next turn, or the episode's final accumulation),
 ``dt_h`` to that decision, ``done`` and ``active`` (0 where the mask allowed only HOLD).
@@ -13,21 +14,21 @@ finite-horizon, so the horizon is not bootstrapped).
 
 from __future__ import annotations
 
-import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from ..envs.config import MIXED_FAMILIES, EnvConfig, RewardWeights
-from ..hazards.families import SPLITS, split_seeds
+from ..envs.restore_env import env as make_env
+from ..hazards.families import MIXED_FAMILIES, SPLITS, mixed_family, split_seeds
 from ..models.actor import masked_distribution
 from ..models.graph import GraphBuilder
 from ..models.policy_net import RestorationPolicyNet
-from ..sim.config import SimConfig
+from ..policies import env_info, make_policy, run_episode
+from ..workers import WorkerPool
+from .config import TrainConfig
 
-__all__ = ["EpisodeTask", "RolloutPool", "sample_tasks", "eval_tasks", "play_episode", "MODES"]
+__all__ = ["EpisodeTask", "RolloutPool", "sample_tasks", "eval_tasks", "play_episode", "graph_edges_for", "MODES"]
 
 #: ``sample``: behaviour policy samples (PPO); ``greedy``: argmax, metrics only (evaluation);
 #: ``expert``: the expert heuristic acts (behaviour cloning).
@@ -79,39 +80,24 @@ def eval_tasks(cfg) -> list[EpisodeTask]:
     """Greedy evaluation: the first ``eval_scenarios`` validation seeds for every feeder and
     evaluated crew count (families cycle through ``MIXED_FAMILIES`` for ``family="mixed"``)."""
     seeds = split_seeds("validation", cfg.eval_scenarios)
-    out = []
-    for feeder in cfg.feeders:
-        for K in cfg.resolved_eval_crews():
-            for i, s in enumerate(seeds):
-                fam = MIXED_FAMILIES[i % len(MIXED_FAMILIES)] if cfg.family == "mixed" else cfg.family
-                out.append(EpisodeTask(str(feeder), int(K), fam, int(s), int(s), "greedy"))
-    return out
+    return [EpisodeTask(str(feeder), int(K), mixed_family(cfg.family, i), int(s), int(s), "greedy")
+            for feeder in cfg.feeders for K in cfg.resolved_eval_crews() for i, s in enumerate(seeds)]
 
 
 # ---------------------------------------------------------------------------------------------- worker
 _SLOTS: dict = {}
 _NET: dict = {}
+_KEYS = ("obs", "action", "logp", "value", "h_in", "reward", "dt_h", "done", "active", "expert")
 
 
-def _init_worker() -> None:
-    torch.set_num_threads(1)
-
-
-def _slot(feeder: str, K: int, env_settings: dict):
-    expert_name = env_settings.get("expert", "switch-greedy")
-    key = (feeder, K, env_settings["horizon_h"], tuple(sorted(env_settings["reward"].items())), expert_name)
+def _slot(cfg: TrainConfig, feeder: str, K: int):
+    env_cfg = cfg.env_config(feeder, K)
+    key = (env_cfg, cfg.expert)
     s = _SLOTS.get(key)
     if s is None:
-        from ..envs.restore_env import env as make_env
-        from ..eval import heuristics  # noqa: F401  (registers the experts)
-        from ..eval.policy import env_info, make_policy
-
-        cfg = EnvConfig(feeder=feeder, n_crews=K, family="mixed", split="train",
-                        reward=RewardWeights(**env_settings["reward"]),
-                        sim=SimConfig(horizon_h=float(env_settings["horizon_h"])))
-        e = make_env(config=cfg)
+        e = make_env(config=env_cfg)
         info = env_info(e)
-        s = _SLOTS[key] = (e, GraphBuilder(info["graph_edges"], K), make_policy(expert_name), info)
+        s = _SLOTS[key] = (e, GraphBuilder(info["graph_edges"], K), make_policy(cfg.expert), info)
     return s
 
 
@@ -124,90 +110,112 @@ def _net(model_config: dict, state_dict: dict) -> RestorationPolicyNet:
     return net.eval()
 
 
-def play_episode(net: RestorationPolicyNet, task: EpisodeTask, env_settings: dict, temperature: float = 1.0,
-                 reward_scale: float = 1.0) -> dict:
-    """Play one episode; returns ``{"task", "metrics", "trajectories"}`` (no trajectories when greedy)."""
-    e, builder, expert, info = _slot(task.feeder, task.n_crews, env_settings)
-    u = e.unwrapped
-    e.reset(seed=task.scenario_seed, options={"scenario_seed": task.scenario_seed, "family": task.family})
-    expert.reset(info)
-    K = task.n_crews
-    record = task.mode != "greedy"
-    gen = torch.Generator().manual_seed(int(task.sample_seed))
-    h = net.initial_state(K)
-    keys = ("obs", "action", "logp", "value", "h_in", "reward", "dt_h", "done", "active", "expert")
-    trajs = [{k: [] for k in keys} for _ in range(K)]
-    pending = [False] * K
-    team_reward = 0.0
-    with torch.no_grad():
-        for agent in e.agent_iter():
-            obs, r, term, trunc, inf = e.last()
-            k = u.agent_index[agent]
-            if pending[k]:
-                tr = trajs[k]
-                tr["reward"].append(float(r) * reward_scale)
-                tr["dt_h"].append(float(inf["dt_h"]))
-                tr["done"].append(float(term or trunc))
-                pending[k] = False
-            if term or trunc:
-                e.step(None)
-                continue
-            data = builder.build(obs, k)
-            h_in = h[k:k + 1].clone()
-            out = net(data, h_in)
-            dist = masked_distribution(out.logits, out.mask, temperature)
-            if task.mode == "greedy":
-                a = int(dist.logits.argmax(-1)[0])
-            elif task.mode == "expert":
-                a = int(expert.act(obs, agent))
-            else:
-                a = int(torch.multinomial(dist.probs, 1, generator=gen)[0, 0])
-            h[k] = out.h[0]
-            if record:
-                tr = trajs[k]
-                tr["obs"].append(obs)
-                tr["action"].append(a)
-                tr["logp"].append(float(dist.log_prob(torch.tensor([a]))[0]))
-                tr["value"].append(float(out.value[0]))
-                tr["h_in"].append(h_in[0].numpy().copy())
-                tr["active"].append(bool(np.count_nonzero(obs["action_mask"]) > 1))
-                tr["expert"].append(int(expert.act(obs, agent)) if task.mode != "expert" else a)
-                pending[k] = True
-            e.step(a)
-            if u.rewards:
-                team_reward += float(next(iter(u.rewards.values())))
-    summary = u.sim.metrics.summary()
-    metrics = {"ens_mwh": float(summary["ens_mwh"]), "crit_t95_min": float(summary["crit_t95_min"]),
-               "travel_km": float(summary["travel_km"]), "decisions": int(summary["decisions"]),
-               "reward": team_reward, "feeder": u.feeder.name, "n_crews": K, "family": task.family,
-               "seed": task.scenario_seed}
-    out_trajs = []
-    if record:
-        for k, tr in enumerate(trajs):
+class _RolloutActor:
+    """The network (or, in ``expert`` mode, the expert) as the policy of one episode, recording
+    every crew's trajectory; :meth:`on_turn` closes a crew's previous decision with the reward
+    accrued until its next turn."""
+
+    name = "rollout"
+
+    def __init__(self, net: RestorationPolicyNet, builder: GraphBuilder, expert, task: "EpisodeTask",
+                 temperature: float, reward_scale: float):
+        self.net, self.builder, self.expert, self.task = net, builder, expert, task
+        self.temperature, self.reward_scale = temperature, reward_scale
+        self.record = task.mode != "greedy"
+        self.gen = torch.Generator().manual_seed(int(task.sample_seed))
+        K = task.n_crews
+        self.h = net.initial_state(K)
+        self.trajs = [{k: [] for k in _KEYS} for _ in range(K)]
+        self.pending = [False] * K
+        self.index: dict[str, int] = {}
+        self.team_reward = 0.0
+
+    def reset(self, env_info: dict, seed: int | None = None) -> None:
+        self.index = {a: k for k, a in enumerate(env_info["agents"])}
+        self.expert.reset(env_info)
+
+    def on_turn(self, agent: str, reward: float, term: bool, trunc: bool, info: dict) -> None:
+        k = self.index[agent]
+        if self.pending[k]:
+            tr = self.trajs[k]
+            tr["reward"].append(float(reward) * self.reward_scale)
+            tr["dt_h"].append(float(info["dt_h"]))
+            tr["done"].append(float(term or trunc))
+            self.pending[k] = False
+
+    def act(self, obs: dict, agent: str) -> int:
+        k, mode = self.index[agent], self.task.mode
+        h_in = self.h[k:k + 1].clone()
+        with torch.no_grad():
+            out = self.net(self.builder.build(obs, k), h_in)
+            dist = masked_distribution(out.logits, out.mask, self.temperature)
+        if mode == "greedy":
+            a = int(dist.logits.argmax(-1)[0])
+        elif mode == "expert":
+            a = int(self.expert.act(obs, agent))
+        else:
+            a = int(torch.multinomial(dist.probs, 1, generator=self.gen)[0, 0])
+        self.h[k] = out.h[0]
+        if self.record:
+            tr = self.trajs[k]
+            tr["obs"].append(obs)
+            tr["action"].append(a)
+            tr["logp"].append(float(dist.log_prob(torch.tensor([a]))[0]))
+            tr["value"].append(float(out.value[0]))
+            tr["h_in"].append(h_in[0].numpy().copy())
+            tr["active"].append(bool(np.count_nonzero(obs["action_mask"]) > 1))
+            tr["expert"].append(int(self.expert.act(obs, agent)) if mode != "expert" else a)
+            self.pending[k] = True
+        return a
+
+    def add_step_reward(self, rewards: dict) -> None:
+        if rewards:
+            self.team_reward += float(next(iter(rewards.values())))
+
+    def trajectories(self) -> list[dict]:
+        out = []
+        if not self.record:
+            return out
+        task = self.task
+        for k, tr in enumerate(self.trajs):
             T = len(tr["action"])
             if T == 0:
                 continue
             while len(tr["reward"]) < T:  # defensive: a decision the AEC loop never closed
                 tr["reward"].append(0.0), tr["dt_h"].append(0.0), tr["done"].append(1.0)
-            out_trajs.append({
-                "obs": tr["obs"], "agent": k, "feeder": task.feeder, "n_crews": K,
+            out.append({
+                "obs": tr["obs"], "agent": k, "feeder": task.feeder, "n_crews": task.n_crews,
                 "action": np.asarray(tr["action"], np.int64), "logp": np.asarray(tr["logp"], np.float32),
                 "value": np.asarray(tr["value"], np.float32), "h_in": np.stack(tr["h_in"]).astype(np.float32),
                 "reward": np.asarray(tr["reward"], np.float32), "dt_h": np.asarray(tr["dt_h"], np.float32),
                 "done": np.asarray(tr["done"], np.float32), "active": np.asarray(tr["active"], bool),
                 "expert": np.asarray(tr["expert"], np.int64)})
-    return {"task": task, "metrics": metrics, "trajectories": out_trajs}
+        return out
 
 
-def _run_chunk(model_config: dict, state_dict: dict, tasks: list, env_settings: dict, temperature: float,
-               reward_scale: float) -> list[dict]:
+def play_episode(net: RestorationPolicyNet, task: EpisodeTask, cfg: TrainConfig) -> dict:
+    """Play one episode; returns ``{"task", "metrics", "trajectories"}`` (no trajectories when greedy)."""
+    e, builder, expert, _ = _slot(cfg, task.feeder, task.n_crews)
+    u = e.unwrapped
+    actor = _RolloutActor(net, builder, expert, task, cfg.temperature, cfg.reward_scale)
+    summary = run_episode(e, actor, options={"scenario_seed": task.scenario_seed, "family": task.family},
+                          seed=task.scenario_seed, on_turn=actor.on_turn,
+                          on_step=lambda _t: actor.add_step_reward(u.rewards))
+    metrics = {"ens_mwh": float(summary["ens_mwh"]), "crit_t95_min": float(summary["crit_t95_min"]),
+               "travel_km": float(summary["travel_km"]), "decisions": int(summary["decisions"]),
+               "reward": actor.team_reward, "feeder": u.feeder.name, "n_crews": task.n_crews, "family": task.family,
+               "seed": task.scenario_seed}
+    return {"task": task, "metrics": metrics, "trajectories": actor.trajectories()}
+
+
+def _run_chunk(model_config: dict, state_dict: dict, tasks: list, cfg: TrainConfig) -> list[dict]:
     net = _net(model_config, state_dict)
-    return [play_episode(net, t, env_settings, temperature, reward_scale) for t in tasks]
+    return [play_episode(net, t, cfg) for t in tasks]
 
 
-def graph_edges_for(feeder: str, K: int, env_settings: dict) -> dict:
+def graph_edges_for(cfg: TrainConfig, feeder: str, K: int) -> dict:
     """The static graph edges of a (feeder, K) env (learner side, for building decision graphs)."""
-    return _slot(feeder, K, env_settings)[3]["graph_edges"]
+    return _slot(cfg, feeder, K)[3]["graph_edges"]
 
 
 class RolloutPool:
@@ -216,34 +224,24 @@ class RolloutPool:
 
     def __init__(self, workers: int):
         self.workers = int(workers)
-        self._ex = None
-        if self.workers > 0:
-            self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
-                                           initializer=_init_worker)
+        self._pool = WorkerPool(self.workers, torch_threads=1)
 
-    def run(self, net: RestorationPolicyNet, tasks: list[EpisodeTask], env_settings: dict,
-            temperature: float = 1.0, reward_scale: float = 1.0) -> list[dict]:
+    def run(self, net: RestorationPolicyNet, tasks: list[EpisodeTask], cfg: TrainConfig) -> list[dict]:
         state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
-        cfg = net.config()
-        if self._ex is None:
-            return _run_chunk(cfg, state, tasks, env_settings, temperature, reward_scale)
-        n = min(self.workers, len(tasks))
+        mc = net.config()
+        n = max(1, min(self.workers, len(tasks)))
         chunks = [list(range(i, len(tasks), n)) for i in range(n)]
-        futs = [self._ex.submit(_run_chunk, cfg, state, [tasks[j] for j in c], env_settings, temperature,
-                                reward_scale) for c in chunks]
         out: list = [None] * len(tasks)
-        for c, f in zip(chunks, futs):
-            for j, res in zip(c, f.result()):
-                out[j] = res
+        for c, res in zip(chunks, self._pool.map(_run_chunk, [(mc, state, [tasks[j] for j in c], cfg) for c in chunks])):
+            for j, r in zip(c, res):
+                out[j] = r
         return out
 
     def close(self) -> None:
-        if self._ex is not None:
-            self._ex.shutdown(wait=True, cancel_futures=True)
-            self._ex = None
+        self._pool.close()
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, exc, tb):
+        self._pool.close(terminate=exc_type is not None)

@@ -33,7 +33,7 @@ def test_parallel_seed(feeder, k):
     from marl_restore.envs import EnvConfig
     from marl_restore.sim import SimConfig
 
-    cfg = EnvConfig(feeder=feeder, n_crews=k, family="mixed", sim=SimConfig(illegal_action="hold"))
+    cfg = EnvConfig(feeder=feeder, family="mixed", sim=SimConfig(n_crews=k, illegal_action="hold"))
     parallel_seed_test(functools.partial(parallel_env, config=cfg), num_cycles=40)
 
 

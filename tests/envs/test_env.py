@@ -128,7 +128,9 @@ def test_reset_options_pin_the_scenario():
 @pytest.mark.parametrize("kwargs,match", [
     (dict(family="tornado"), "EnvConfig.family"),
     (dict(split="dev"), "EnvConfig.split"),
-    (dict(n_crews=0), "EnvConfig.n_crews"),
+    (dict(sim=SimConfig(n_crews=0)), "SimConfig.n_crews"),
+    (dict(reward=RewardWeights(travel_per_km=float("nan"))), "RewardWeights.travel_per_km"),
+    (dict(sim=SimConfig(crew_speed_kmph=float("inf"))), "SimConfig.crew_speed_kmph"),
     (dict(reward=RewardWeights(ens_per_mwh=-1)), "RewardWeights.ens_per_mwh"),
     (dict(sim=SimConfig(shift_h=0)), "SimConfig.shift_h"),
 ])

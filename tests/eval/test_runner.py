@@ -7,8 +7,8 @@ import pandas as pd
 import pytest
 
 from marl_restore.envs.config import MIXED_FAMILIES
-from marl_restore.eval.runner import (KEY_COLUMNS, METRIC_COLUMNS, EvalConfig, deterministic_columns, evaluate,
-                                      save_results, scenario_list)
+from marl_restore.eval import (KEY_COLUMNS, METRIC_COLUMNS, EvalConfig, deterministic_columns, evaluate, save_results,
+                               scenario_list)
 
 TINY = EvalConfig(feeder="ieee13", n_crews=3, methods=("random", "hold"), family="mixed", n_scenarios=4,
                   split="test", workers=1, horizon_h=48.0)
@@ -68,10 +68,10 @@ def test_workers_2_matches_workers_1(tiny_df):
     (dict(methods=("random", "nope")), "methods", "available"),
     (dict(methods=()), "methods", "at least one"),
     (dict(split="dev"), "split", "test"),
-    (dict(n_scenarios=0), "n_scenarios", ">= 1"),
+    (dict(n_scenarios=0), "n_scenarios", "[1, "),
     (dict(n_scenarios=20_000), "n_scenarios", "holds"),
     (dict(family="tornado"), "family", "mixed"),
-    (dict(n_crews=0), "n_crews", ">= 1"),
+    (dict(n_crews=0), "n_crews", "[1, "),
     (dict(workers=0), "workers", ">= 1"),
     (dict(horizon_h=-1.0), "horizon_h", "> 0"),
     (dict(feeder="no_such_feeder"), "feeder", "ieee13"),

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from marl_restore.envs import FEATURES, env
-from marl_restore.eval.policy import env_info
-from marl_restore.models import (GraphBuilder, GraphPolicy, NODE_DIMS, RestorationPolicyNet, collate,
+from marl_restore.policies import LearnedPolicy, env_info
+from marl_restore.models import (GraphBuilder, NODE_DIMS, RestorationPolicyNet, collate,
                                  masked_distribution, select_actions)
 
 torch.set_num_threads(1)
@@ -210,7 +210,7 @@ def test_config_roundtrip(net):
 def test_graph_policy_plays_an_episode_prefix(net):
     e = env("ieee13", 3)
     e.reset(seed=1)  # a scenario with damage (some seeds terminate at once)
-    pol = GraphPolicy(net, greedy=False, seed=0)
+    pol = LearnedPolicy(net=net, greedy=False, seed=0)
     pol.reset(env_info(e))
     for _ in range(15):
         a = e.agent_selection

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from marl_restore.envs import env as make_env
-from marl_restore.eval import make_policy
+from marl_restore.policies import make_policy
 from marl_restore.replay import ReplayFormatError, load_replay, read_episode, write_episode
 from marl_restore.replay.recorder import RecordingEnv, record_episode
 
@@ -73,7 +73,7 @@ def test_explainer_adds_top_k_and_value(tmp_path):
     class Explained:
         name = "explained"
 
-        def reset(self, info):
+        def reset(self, info, seed=None):
             self.hold = info["hold"]
 
         def act(self, obs, agent):
@@ -113,7 +113,7 @@ def test_corrupt_and_truncated_files(recorded, tmp_path):
 def test_recording_env_is_transparent():
     """Wrapping must not change the episode."""
     e1, e2 = make_env("ieee13", 3, "flood"), RecordingEnv(make_env("ieee13", 3, "flood"), "/tmp/unused_dir", "x")
-    from marl_restore.eval import run_episode
+    from marl_restore.policies import run_episode
 
     m1 = run_episode(e1, make_policy("greedy-value"), options={"scenario_seed": 4, "family": "flood"})
     m2 = run_episode(e2, make_policy("greedy-value"), options={"scenario_seed": 4, "family": "flood"})

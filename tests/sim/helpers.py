@@ -6,46 +6,15 @@ import numpy as np
 
 from marl_restore.grid.components import CLASS_TABLE
 from marl_restore.grid.powerflow import within_limits
-from marl_restore.hazards.access import RhoSchedule
-from marl_restore.hazards.scenario import HazardParams, Scenario
+from marl_restore.hazards import handbuilt_scenario
 from marl_restore.sim import CrewStatus, Simulator, TaskKind
 
 EPS = 1e-9
 
 
-def make_scenario(feeder, damage=None, *, confirm=None, repair=None, estimate_h=1.0, horizon_h=168.0,
-                  closures=None, load_multiplier=None, rho0=1.0, shift_h=12.0):
-    """A hand-built scenario.
-
-    damage: ``{component index or name: repair_h}``; confirm: ``{component: confirm_h}`` (default 0:
-    known at t=0); closures: ``{segment: (close_h, reopen_h)}``.
-    """
-    comps = feeder.components
-    idx = {nm: i for i, nm in enumerate(comps.names)}
-    n = comps.n
-    damaged = np.zeros(n, bool)
-    rep = np.full(n, np.nan)
-    conf = np.full(n, np.inf)
-    for c, r in (damage or {}).items():
-        c = idx[c] if isinstance(c, str) else int(c)
-        damaged[c] = True
-        rep[c] = r
-        conf[c] = 0.0
-    for c, t in (confirm or {}).items():
-        c = idx[c] if isinstance(c, str) else int(c)
-        conf[c] = t
-    ne = feeder.roads.n_edges
-    closed = np.zeros(ne, bool)
-    close_h = np.zeros(ne)
-    reopen_h = np.zeros(ne)
-    for e, (t0, t1) in (closures or {}).items():
-        closed[e], close_h[e], reopen_h[e] = True, t0, t1
-    if load_multiplier is None:
-        load_multiplier = np.ones(int(np.ceil(horizon_h)) + 1)
-    est = np.full(len(CLASS_TABLE), float(estimate_h))
-    return Scenario(feeder.name, "hurricane", 0, HazardParams(), np.zeros(n), np.zeros(n), damaged.astype(float),
-                    damaged, conf, rep, est, closed, close_h, reopen_h, RhoSchedule(rho0=rho0), np.asarray(load_multiplier, float),
-                    0.0, shift_h, horizon_h)
+def make_scenario(feeder, damage=None, **kw):
+    """A hand-built scenario (:func:`marl_restore.hazards.handbuilt_scenario`)."""
+    return handbuilt_scenario(feeder, damage, **kw)
 
 
 def random_policy(rng, no_hold=False):

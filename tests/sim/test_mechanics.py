@@ -302,7 +302,7 @@ def test_switch_greedy_isolates_then_backfeeds(ieee123):
     """With an 8 h repair ahead, switch-greedy opens Sw2 first (1.5 MW back within minutes) where
     greedy-value sends the crew to the repair."""
     from marl_restore.envs.observation import ObservationBuilder
-    from marl_restore.eval import make_policy
+    from marl_restore.policies import make_policy
 
     names = ieee123.topology.switch_names
     sc = make_scenario(ieee123, {"pole:L52:1": 8.0}, estimate_h=8.0)

@@ -5,14 +5,13 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-import marl_restore.eval.mappo  # noqa: F401  (registers "mappo")
 from marl_restore.envs.config import EnvConfig
 from marl_restore.envs.restore_env import env
-from marl_restore.eval import make_policy, run_episode
-from marl_restore.eval.policy import env_info
+from marl_restore.policies import make_policy, run_episode
+from marl_restore.policies import env_info
 from marl_restore.hazards.families import split_seeds
 from marl_restore.sim.config import SimConfig
-from marl_restore.train.checkpoint import load_checkpoint
+from marl_restore.models.checkpoint import load_checkpoint
 from marl_restore.train.config import TrainConfig
 from marl_restore.train.mappo import RunningMeanStd, train
 
@@ -71,7 +70,7 @@ def test_resume_without_last_refused(toy_feeder, tmp_path):
 
 
 def _mean_ens(toy_feeder, method, seeds, **kw):
-    e = env(config=EnvConfig(feeder=toy_feeder, n_crews=2, family="hurricane", sim=SimConfig(horizon_h=96.0)))
+    e = env(config=EnvConfig(feeder=toy_feeder, family="hurricane", sim=SimConfig(n_crews=2, horizon_h=96.0)))
     out = []
     for s in seeds:
         p = make_policy(method, **({"seed": int(s)} if method == "random" else {}), **kw)
@@ -93,9 +92,8 @@ def test_smoke_mappo_beats_random(toy_feeder, tmp_path):
 
 def test_mappo_policy_explain_and_act(toy_feeder, tmp_path, monkeypatch):
     best = train(_tiny(toy_feeder), tmp_path / "r", progress=False)
-    monkeypatch.setenv("MARL_RESTORE_CHECKPOINT", str(best))
-    pol = make_policy("mappo", seed=3)  # checkpoint from the environment variable
-    e = env(config=EnvConfig(feeder=toy_feeder, n_crews=2, family="hurricane", sim=SimConfig(horizon_h=24.0)))
+    pol = make_policy("mappo", checkpoint=str(best), seed=3)
+    e = env(config=EnvConfig(feeder=toy_feeder, family="hurricane", sim=SimConfig(n_crews=2, horizon_h=24.0)))
     e.reset(options={"scenario_seed": 5, "family": "hurricane"})
     pol.reset(env_info(e))
     obs = e.observe(e.agent_selection)
@@ -114,17 +112,16 @@ def test_mappo_policy_explain_and_act(toy_feeder, tmp_path, monkeypatch):
     assert torch.count_nonzero(pol.h) == 0
 
 
-def test_mappo_without_checkpoint_is_clear(toy_feeder, monkeypatch):
-    monkeypatch.delenv("MARL_RESTORE_CHECKPOINT", raising=False)
+def test_mappo_without_checkpoint_is_clear(toy_feeder):
     pol = make_policy("mappo")
-    e = env(config=EnvConfig(feeder=toy_feeder, n_crews=2, family="hurricane"))
+    e = env(config=EnvConfig(feeder=toy_feeder, family="hurricane", sim=SimConfig(n_crews=2)))
     with pytest.raises(FileNotFoundError, match="no checkpoint for feeder 'toy6'"):
         pol.reset(env_info(e))
 
 
 def test_init_from_starts_a_new_run_from_weights(toy_feeder, tmp_path):
     """Fine-tuning: a new run initialised from another checkpoint starts from its weights."""
-    from marl_restore.train.checkpoint import load_model
+    from marl_restore.models.checkpoint import load_model
 
     src_best = train(_tiny(toy_feeder, updates=1), tmp_path / "src", progress=False)
     src = tmp_path / "src" / "last.pt"

@@ -5,8 +5,7 @@ from marl_restore.models import RestorationPolicyNet
 from marl_restore.train.config import TrainConfig
 from marl_restore.train.rollout import EpisodeTask, RolloutPool, eval_tasks, sample_tasks
 
-ENV = {"reward": {"ens_per_mwh": 1.0, "travel_per_km": 0.01, "idle_per_crew_h": 0.01, "violation": 10.0,
-                  "crit_restored": 1.0}, "horizon_h": 48.0}
+CFG = TrainConfig(horizon_h=48.0, reward_scale=1.0)
 
 
 def _net():
@@ -16,7 +15,7 @@ def _net():
 
 def test_trajectories_per_crew(toy_feeder):
     task = EpisodeTask(toy_feeder, 2, "hurricane", 1_000_003, 5)
-    res = RolloutPool(0).run(_net(), [task], ENV)[0]
+    res = RolloutPool(0).run(_net(), [task], CFG)[0]
     trajs = res["trajectories"]
     assert sorted(t["agent"] for t in trajs) == [0, 1]
     total = 0.0
@@ -46,9 +45,9 @@ def test_tasks_are_seeded_and_in_split():
 
 def test_worker_process_matches_in_process(toy_feeder):
     tasks = [EpisodeTask(toy_feeder, 2, "hurricane", 1_000_001, 9), EpisodeTask(toy_feeder, 2, "hurricane", 17, 3)]
-    local = RolloutPool(0).run(_net(), tasks, ENV)
+    local = RolloutPool(0).run(_net(), tasks, CFG)
     with RolloutPool(1) as pool:
-        remote = pool.run(_net(), tasks, ENV)
+        remote = pool.run(_net(), tasks, CFG)
     for a, b in zip(local, remote):
         assert a["metrics"] == b["metrics"]
         np.testing.assert_array_equal(a["trajectories"][0]["action"], b["trajectories"][0]["action"])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from marl_restore.envs.observation import FEATURES
-from marl_restore.eval import available_policies, make_policy
+from marl_restore.policies import available_policies, make_policy
 
 C = {n: i for i, n in enumerate(FEATURES["component"])}
 K = {n: i for i, n in enumerate(FEATURES["crew"])}
@@ -92,7 +92,7 @@ def test_travel_aware_keeps_crews_in_their_area():
 
 
 def test_switch_rate_by_hand():
-    from marl_restore.eval.heuristics import switch_rate
+    from marl_restore.policies.heuristics import switch_rate
 
     S = {n: i for i, n in enumerate(FEATURES["switch"])}
     sw = np.zeros((3, len(FEATURES["switch"])), np.float32)

@@ -24,30 +24,31 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..envs.observation import FEATURES
-from .policy import register
+from ..envs.observation import COLUMNS, SHIFT_SCALE_H, TRAVEL_SCALE_H
+from .protocol import register
 
-__all__ = ["GreedyValuePolicy", "TravelAwarePolicy", "SwitchGreedyPolicy", "value_rate", "switch_rate"]
+__all__ = ["GreedyValuePolicy", "TravelAwarePolicy", "SwitchGreedyPolicy", "value_rate", "switch_rate", "EXPERTS"]
 
-_C = {name: i for i, name in enumerate(FEATURES["component"])}
-_K = {name: i for i, name in enumerate(FEATURES["crew"])}
-_S = {name: i for i, name in enumerate(FEATURES["switch"])}
+#: heuristics the behaviour-cloning warm start can imitate
+EXPERTS = ("switch-greedy", "greedy-value", "travel-aware")
+
+_C, _K, _S = COLUMNS["component"], COLUMNS["crew"], COLUMNS["switch"]
 
 
 def value_rate(comp: np.ndarray, critical_weight: float = 2.0, blocked_weight: float = 0.1) -> np.ndarray:
     """MW restored per hour of (travel + expected repair) for every component row."""
-    value = comp[:, _C["value_mw"]] + blocked_weight * comp[:, _C["blocked_mw"]]
-    value = value * (1.0 + critical_weight * comp[:, _C["critical"]])
-    hours = comp[:, _C["travel_10h"]] * 10.0 + comp[:, _C["est_repair_12h"]] * 12.0
+    value = comp[:, _C.value_mw] + blocked_weight * comp[:, _C.blocked_mw]
+    value = value * (1.0 + critical_weight * comp[:, _C.critical])
+    hours = comp[:, _C.travel_10h] * TRAVEL_SCALE_H + comp[:, _C.est_repair_12h] * SHIFT_SCALE_H
     return value / np.maximum(hours, 1e-3)
 
 
 def switch_rate(sw: np.ndarray, switch_op_h: float, critical_weight: float = 2.0,
                 lookahead_weight: float = 0.5) -> np.ndarray:
     """MW restored per hour of (travel + operation) for every switch row (two-step gains discounted)."""
-    now = sw[:, _S["gain_mw"]] + critical_weight * sw[:, _S["gain_critical_mw"]]
-    two = lookahead_weight * sw[:, _S["gain_two_step_mw"]]
-    hours = sw[:, _S["travel_10h"]] * 10.0 + switch_op_h
+    now = sw[:, _S.gain_mw] + critical_weight * sw[:, _S.gain_critical_mw]
+    two = lookahead_weight * sw[:, _S.gain_two_step_mw]
+    hours = sw[:, _S.travel_10h] * TRAVEL_SCALE_H + switch_op_h
     return np.maximum(now, two) / np.maximum(hours, 1e-3)
 
 
@@ -59,7 +60,7 @@ class GreedyValuePolicy:
         self.critical_weight = critical_weight
         self.blocked_weight = blocked_weight
 
-    def reset(self, env_info: dict) -> None:
+    def reset(self, env_info: dict, seed: int | None = None) -> None:
         self.n_c = env_info["n_components"]
         self.hold = env_info["hold"]
 
@@ -85,7 +86,7 @@ class TravelAwarePolicy(GreedyValuePolicy):
         self.travel_scale_h = travel_scale_h
         self.area_penalty = area_penalty
 
-    def reset(self, env_info: dict) -> None:
+    def reset(self, env_info: dict, seed: int | None = None) -> None:
         super().reset(env_info)
         self.comp_xy = np.asarray(env_info["component_xy_km"], float)
         self.across = float(env_info.get("territory_across_km", 1.0))
@@ -94,12 +95,12 @@ class TravelAwarePolicy(GreedyValuePolicy):
         obs = observation["observation"]
         comp, crew = obs["component"], obs["crew"]
         s = super().scores(observation, agent)
-        travel_h = comp[:, _C["travel_10h"]] * 10.0
+        travel_h = comp[:, _C.travel_10h] * TRAVEL_SCALE_H
         s = s * np.exp(-travel_h / self.travel_scale_h)
-        me = int(np.argmax(crew[:, _K["self"]]))
-        xy = crew[:, :2] * self.across
+        me = int(np.argmax(crew[:, _K.self]))
+        xy = crew[:, [_K.x, _K.y]] * self.across
         d = np.linalg.norm(self.comp_xy[:, None, :] - xy[None, :, :], axis=2)  # (n_c, K)
-        others = crew[:, _K["on_shift"]] > 0
+        others = crew[:, _K.on_shift] > 0
         others[me] = False
         if others.any():
             closer = d[:, others].min(axis=1) < d[:, me]
@@ -115,7 +116,7 @@ class SwitchGreedyPolicy(GreedyValuePolicy):
         super().__init__(critical_weight, blocked_weight)
         self.lookahead_weight = lookahead_weight
 
-    def reset(self, env_info: dict) -> None:
+    def reset(self, env_info: dict, seed: int | None = None) -> None:
         super().reset(env_info)
         self.n_s = env_info["n_switches"]
         self.switch_op_h = float(env_info["switch_op_h"])

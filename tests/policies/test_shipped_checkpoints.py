@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from marl_restore.envs import env as make_env
-from marl_restore.eval import make_policy, run_episode
+from marl_restore.policies import make_policy, run_episode
 
 
 @pytest.mark.parametrize("feeder,k", [("ieee13", 3), ("ieee123", 6)])
@@ -13,8 +13,8 @@ def test_shipped_checkpoint_plays_a_feasible_episode(feeder, k, monkeypatch):
 
     torch.set_num_threads(1)
     monkeypatch.delenv("MARL_RESTORE_CHECKPOINT", raising=False)
-    from marl_restore.eval.mappo import pretrained_path
-    from marl_restore.train.checkpoint import load_checkpoint
+    from marl_restore.policies import pretrained_path
+    from marl_restore.models.checkpoint import load_checkpoint
 
     path = pretrained_path(feeder)
     assert path is not None and path.is_file()

@@ -1,32 +1,38 @@
-"""The Policy protocol shared by heuristics and learned policies, and the policy registry.
+"""The Policy protocol shared by heuristics and learned policies, the registry, and ``env_info``.
 
-A policy sees what a crew sees: the env's static information (``env_info``, from
-:func:`env_info`) and each observation. It never reads the simulator's private state.
+A policy sees what a crew sees: the env's static information (:func:`env_info`) and each
+observation. It never reads the simulator's private state.
 """
 
 from __future__ import annotations
 
+import importlib
 from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Policy", "register", "make_policy", "available_policies", "env_info", "policy_module", "RandomPolicy", "HoldPolicy"]
+__all__ = ["Policy", "register", "make_policy", "available_policies", "env_info", "policy_module", "RandomPolicy",
+           "HoldPolicy"]
 
 
 @runtime_checkable
 class Policy(Protocol):
-    """``reset(env_info)`` at episode start, then ``act(observation, agent) -> action``."""
+    """``reset(env_info, seed)`` at episode start, then ``act(observation, agent) -> action``.
+
+    ``seed`` is the episode's seed (the scenario seed in evaluation), or None to keep the
+    policy's own random stream; deterministic policies ignore it.
+    """
 
     name: str
 
-    def reset(self, env_info: dict) -> None: ...
+    def reset(self, env_info: dict, seed: int | None = None) -> None: ...
 
     def act(self, observation: dict, agent: str) -> int: ...
 
 
 _REGISTRY: dict[str, Callable[..., Policy]] = {}
 #: policies registered by modules imported on first use (they load torch)
-_LAZY: dict[str, str] = {"mappo": "marl_restore.eval.mappo"}
+_LAZY: dict[str, str] = {"mappo": "marl_restore.policies.learned"}
 
 
 def register(name: str):
@@ -44,13 +50,6 @@ def available_policies() -> tuple[str, ...]:
     return tuple(sorted(set(_REGISTRY) | set(_LAZY)))
 
 
-def _ensure(name: str) -> None:
-    if name not in _REGISTRY and name in _LAZY:
-        import importlib
-
-        importlib.import_module(_LAZY[name])
-
-
 def policy_module(name: str) -> str:
     """The module that defines policy ``name`` (so worker processes can import and register it)."""
     if name in _LAZY:
@@ -60,7 +59,9 @@ def policy_module(name: str) -> str:
 
 
 def make_policy(name: str, **kwargs) -> Policy:
-    _ensure(name)
+    """A new policy by registered name; ``kwargs`` go to its constructor."""
+    if name not in _REGISTRY and name in _LAZY:
+        importlib.import_module(_LAZY[name])  # registers it (loads torch)
     if name not in _REGISTRY:
         raise ValueError(f"unknown method {name!r}; available: {', '.join(available_policies())}")
     return _REGISTRY[name](**kwargs)
@@ -71,6 +72,7 @@ def env_info(env) -> dict:
     u = env.unwrapped if hasattr(env, "unwrapped") else env
     return {
         "feeder": u.feeder.name,
+        "agents": tuple(u.possible_agents),
         "n_crews": len(u.possible_agents),
         "n_components": u.layout.n_components,
         "n_switches": u.layout.n_switches,
@@ -88,14 +90,15 @@ def env_info(env) -> dict:
 
 @register("random")
 class RandomPolicy:
-    """Uniform over the feasible actions (seeded)."""
+    """Uniform over the feasible actions; ``reset(..., seed)`` re-seeds it."""
 
     def __init__(self, seed: int = 0):
         self.seed = seed
         self.rng = np.random.default_rng(seed)
 
-    def reset(self, env_info: dict) -> None:
-        pass
+    def reset(self, env_info: dict, seed: int | None = None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
 
     def act(self, observation: dict, agent: str) -> int:
         return int(self.rng.choice(np.flatnonzero(observation["action_mask"])))
@@ -105,7 +108,7 @@ class RandomPolicy:
 class HoldPolicy:
     """Never dispatches anyone (the do-nothing reference)."""
 
-    def reset(self, env_info: dict) -> None:
+    def reset(self, env_info: dict, seed: int | None = None) -> None:
         self.hold = env_info["hold"]
 
     def act(self, observation: dict, agent: str) -> int:

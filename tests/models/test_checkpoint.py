@@ -5,8 +5,8 @@ import torch
 
 import marl_restore
 from marl_restore.models import RestorationPolicyNet
-from marl_restore.train import checkpoint as ckmod
-from marl_restore.train.checkpoint import SCHEMA_VERSION, CheckpointError, load_checkpoint, load_model, save_checkpoint
+from marl_restore.models import checkpoint as ckmod
+from marl_restore.models.checkpoint import SCHEMA_VERSION, CheckpointError, load_checkpoint, load_model, save_checkpoint
 from marl_restore.train.config import TrainConfig
 
 

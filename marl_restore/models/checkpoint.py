@@ -19,9 +19,10 @@ import torch
 from .. import __version__
 from .._atomic import atomic_open
 from ..envs.observation import FEATURES
-from ..models.policy_net import RestorationPolicyNet
+from .policy_net import RestorationPolicyNet
 
-__all__ = ["SCHEMA_VERSION", "CheckpointError", "save_checkpoint", "load_checkpoint", "load_model"]
+__all__ = ["SCHEMA_VERSION", "CheckpointError", "save_checkpoint", "load_checkpoint", "load_model",
+           "model_from_checkpoint", "feature_layout"]
 
 SCHEMA_VERSION = 2
 REQUIRED_KEYS = ("schema_version", "library_version", "model_config", "train_config", "feeders", "update",
@@ -42,7 +43,7 @@ def save_checkpoint(path, model: RestorationPolicyNet, optimizer: torch.optim.Op
     """Write a checkpoint atomically (temp file in the same folder, then ``os.replace``).
 
     Args:
-        cfg: a :class:`~marl_restore.train.config.TrainConfig` (stored via ``to_dict()``) or a dict.
+        cfg: a training config with ``to_dict()`` (:class:`~marl_restore.train.TrainConfig`) or a dict.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

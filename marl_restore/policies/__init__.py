@@ -1,0 +1,27 @@
+"""Policies: the Policy protocol and registry, the one episode loop, heuristics, the learned-policy adapter.
+
+Layer: above ``envs`` and ``models``, below ``train``, ``eval`` and ``replay``. Every method
+(heuristic or learned) implements :class:`Policy` and is constructed by name with
+:func:`make_policy`; :func:`run_episode` is the only loop that plays an episode.
+
+``LearnedPolicy`` (``make_policy("mappo")``) loads torch, so it is imported on first use.
+"""
+
+from importlib import import_module
+
+from .episode import METRIC, METRICS, TIMING_METRICS, Metric, run_episode, timing_summary
+from .heuristics import GreedyValuePolicy, SwitchGreedyPolicy, TravelAwarePolicy, switch_rate, value_rate
+from .pretrained import pretrained_path, shipped_feeders
+from .protocol import HoldPolicy, Policy, RandomPolicy, available_policies, env_info, make_policy, policy_module, register
+
+__all__ = ["GreedyValuePolicy", "HoldPolicy", "LearnedPolicy", "METRIC", "METRICS", "Metric", "Policy", "RandomPolicy",
+           "SwitchGreedyPolicy", "TIMING_METRICS", "TravelAwarePolicy", "available_policies", "env_info", "make_policy",
+           "policy_module", "pretrained_path", "register", "run_episode", "shipped_feeders", "switch_rate", "timing_summary", "value_rate"]
+
+_LAZY = {"LearnedPolicy": "learned"}
+
+
+def __getattr__(name):
+    if name in _LAZY:  # lazy: the learned policy loads torch
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
