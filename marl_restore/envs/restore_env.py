@@ -38,7 +38,7 @@ from gymnasium.utils import seeding
 from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
-from ..grid.feeder import load_feeder
+from ..grid.loader import load_feeder
 from ..hazards.families import MIXED_FAMILIES, SPLITS
 from ..hazards.scenario import Scenario, sample_scenario
 from ..sim.config import SimConfig

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..envs.config import EnvConfig
-from ..grid.feeder import builtin_feeders
+from ..grid.loader import builtin_feeders
 from ..hazards.families import SPLITS, check_family, check_split, mixed_family, split_seeds
 from ..policies import available_policies
 from ..sim.config import MAX_CREWS, SimConfig

@@ -18,7 +18,7 @@ import pandas as pd
 
 from .. import __version__
 from .._atomic import atomic_open
-from ..grid.feeder import builtin_feeders
+from ..grid.loader import builtin_feeders
 from . import report, stats
 from .config import EvalConfig, scenario_list
 

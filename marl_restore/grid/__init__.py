@@ -1,9 +1,12 @@
-"""Feeders, components, protection zones, energization, power flow and road graphs."""
+"""Feeders, components, protection zones, energization, power flow and road graphs.
+
+Layer: the bottom of the library (with ``hazards`` above it): no import from any other subpackage.
+"""
 
 from .components import CLASS_NAMES, CLASS_TABLE, ComponentClass, Components
-from .feeder import (Branch, Bus, Capacitor, Depot, Feeder, FeederSettings, Load, ProtectiveDevice,
-                     builtin_feeders, load_feeder)
+from .feeder import Branch, Bus, Capacitor, Depot, Feeder, FeederSettings, Load, ProtectiveDevice
 from .io import FeederFormatError
+from .loader import builtin_feeders, load_feeder
 from .roads import RoadGraph
 from .topology import EnergizedState, Topology, energized
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from ..grid.components import CLASS_TABLE
-from ..grid.feeder import load_feeder
+from ..grid.loader import load_feeder
 from .access import RhoSchedule, road_closure_probability, sample_road_closures
 from .copula import sample_correlated_bernoulli
 from .discovery import DiscoveryRate, clear_time_h, sample_arrival_times
