@@ -42,8 +42,8 @@ def bench(name: str, n: int = 5000) -> None:
         lindistflow(f, normal, served)
     part = (time.perf_counter() - t0) / n * 1e3
     # cold: the spanning tree rebuilt every call
-    from marl_restore.grid.powerflow import _data
-    d = _data(f)
+    from marl_restore.grid.supply_tree import feeder_arrays
+    d = feeder_arrays(f)
     t0 = time.perf_counter()
     for _ in range(200):
         d.trees.clear()

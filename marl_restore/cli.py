@@ -1,11 +1,13 @@
 """The ``marl-restore`` command line.
 
-Subcommands import their heavy dependencies when they run, so ``marl-restore --help`` stays fast.
+Subcommands import their modules (and through them numpy, torch, pandas, ...) when they run, so
+``marl-restore --help`` stays fast: that is the reason for every function-local import here.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -59,7 +61,7 @@ def scenario(
     plot: Optional[Path] = typer.Option(None, help="write a map of the scenario to this PNG file"),
 ) -> None:
     """Sample one scenario and print its summary: damage by class, tickets per hour, roads, critical loads."""
-    import numpy as np
+    import numpy as np  # lazy: numpy: keeps --help fast
 
     from .grid import CLASS_NAMES, energized
     from .hazards import FAMILIES, sample_scenario
@@ -168,7 +170,7 @@ def simulate(
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads for a learned policy"),
 ) -> None:
     """Run one episode with a policy, show progress and print the metrics."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn  # lazy: rich.progress: keeps --help fast
 
     from .envs import env as make_env, make_config
     from .hazards import FAMILIES
@@ -261,8 +263,6 @@ def eval_cmd(
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads per worker (learned policies)"),
 ) -> None:
     """Run every method on exactly the same scenarios and report Table II-style statistics."""
-    import time
-
     from .eval import EvalConfig, evaluate, save_results
     from .eval.report import format_frame, format_table
     from .eval.stats import format_paired, iqm_table, paired_comparison, per_family_table, summary_table

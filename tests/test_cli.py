@@ -87,3 +87,36 @@ def test_checkpoint_option(tmp_path):
                             "--policy", "mappo", "--checkpoint", str(ck), "--horizon-h", "48"])
     assert r.exit_code == 0, r.output
     assert "ENS (MWh)" in r.output
+
+
+def test_cli_defaults_are_the_config_defaults():
+    """Every option that sets a config field has that field's default (a default is decided once)."""
+    import typer.main
+
+    from marl_restore.envs import EnvConfig
+    from marl_restore.eval import EvalConfig
+    from marl_restore.sim import SimConfig
+    from marl_restore.train import TrainConfig
+    from marl_restore.train.cli import format_crews
+
+    cmds = typer.main.get_command(app).commands
+    d = {name: {p.name: p.default for p in cmd.params} for name, cmd in cmds.items()}
+    sim, ev, tr = SimConfig(), EvalConfig(), TrainConfig()
+    expect = {
+        "simulate": {"feeder": EnvConfig.feeder, "crews": sim.n_crews, "horizon_h": sim.horizon_h,
+                     "torch_threads": ev.torch_threads},
+        "eval": {"feeder": ev.feeder, "crews": ev.n_crews, "methods": ",".join(ev.methods), "family": ev.family,
+                 "scenarios": ev.n_scenarios, "split": ev.split, "workers": ev.workers, "horizon_h": ev.horizon_h,
+                 "torch_threads": ev.torch_threads},
+        "train": {"feeder": ",".join(tr.feeders), "crews": format_crews(tr.crews), "family": tr.family,
+                  "updates": tr.updates, "workers": tr.workers, "episodes_per_update": tr.episodes_per_update,
+                  "bc_warmstart_updates": tr.bc_warmstart_updates, "expert": tr.expert, "dagger": tr.dagger,
+                  "lr": tr.lr, "entropy_coef": tr.entropy_coef_start, "value_coef": tr.value_coef,
+                  "curriculum": tr.curriculum, "eval_every": tr.eval_every, "eval_scenarios": tr.eval_scenarios,
+                  "seed": tr.seed, "horizon_h": tr.horizon_h},
+    }
+    for cmd, fields in expect.items():
+        for opt, value in fields.items():
+            assert d[cmd][opt] == value, f"{cmd} --{opt.replace('_', '-')}: {d[cmd][opt]!r} != {value!r}"
+    assert tr.entropy_coef_end == tr.entropy_coef_start / 10.0  # the CLI's decay to a tenth
+    assert sim.horizon_h == ev.horizon_h == tr.horizon_h

@@ -33,12 +33,12 @@ def render_ansi(sim) -> str:
 
 def render_rgb(sim, width_px: int = 640, height_px: int = 520) -> np.ndarray:
     """A map frame (uint8, H x W x 3): roads, feeder (energized or not), damage and crews."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib is slow to import
 
     matplotlib.use("Agg")
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.collections import LineCollection
-    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # lazy: as above
+    from matplotlib.collections import LineCollection  # lazy: as above
+    from matplotlib.figure import Figure  # lazy: as above
 
     f, roads, net = sim.feeder, sim.roads, sim.net
     fig = Figure(figsize=(width_px / 100, height_px / 100), dpi=100)

@@ -40,6 +40,7 @@ import numpy as np
 
 from .feeder import S_BASE_KVA
 from .powerflow import resolve_state
+from .supply_tree import feeder_arrays, supply_tree
 
 __all__ = ["to_pandapower", "run_ac", "MIN_REGULATOR_VK_PERCENT"]
 
@@ -52,7 +53,7 @@ MIN_REGULATOR_VK_PERCENT = 0.1
 
 
 def _build(feeder, source_v_pu: float = 1.0):
-    import pandapower as pp
+    import pandapower as pp  # lazy: pandapower is slow to import (AC checks only)
 
     net = pp.create_empty_network(name=feeder.name, sn_mva=S_BASE_KVA / 1000.0)
     bus_pp = [pp.create_bus(net, vn_kv=b.kv_ll, name=b.name) for b in feeder.buses]
@@ -147,7 +148,7 @@ def _base(feeder):
 
 
 def _runpp_once(net) -> None:
-    import pandapower as pp
+    import pandapower as pp  # lazy: as above
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -159,7 +160,7 @@ def _runpp_once(net) -> None:
 
 def _runpp(net, reg_rows) -> bool:
     """Run the power flow; returns whether the regulator reactance floor was needed."""
-    from pandapower.powerflow import LoadflowNotConverged
+    from pandapower.powerflow import LoadflowNotConverged  # lazy: as above
 
     try:
         _runpp_once(net)
@@ -205,9 +206,7 @@ def run_ac(feeder, switch_closed=None, load_served=None, *, bus_energized=None, 
     v[:] = net.res_bus.vm_pu.to_numpy()[meta["bus"]]
     v[~on] = np.nan
     ends = feeder.branch_ends
-    from .powerflow import _data, _tree
-
-    direction = _tree(feeder, _data(feeder), on, sw).direction
+    direction = supply_tree(feeder, on, sw).direction
     # Switch flows are not reported by pandapower for bus-bus switches; recover them from the
     # tree: flow into a switch = flow out of the switch's downstream side.
     flows = {}
@@ -240,10 +239,8 @@ def run_ac(feeder, switch_closed=None, load_served=None, *, bus_energized=None, 
 
 def _switch_flows(feeder, net, meta, sw, on, served, load_scale, pk, qk, loading) -> None:
     """Flows through closed switches: power balance of the subtree below each switch."""
-    from .powerflow import _data, _tree
-
-    d = _data(feeder)
-    t = _tree(feeder, d, on, sw)
+    d = feeder_arrays(feeder)
+    t = supply_tree(feeder, on, sw)
     sw_cols = [c for c, k in enumerate(t.used) if meta["kinds"][k][0] == "switch"]
     if not sw_cols:
         return

@@ -30,20 +30,14 @@ Flows on the main branches are within 5 % (losses).
 from __future__ import annotations
 
 import math
-import weakref
 from dataclasses import dataclass, field, fields
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order
 
 from .feeder import S_BASE_KVA
+from .supply_tree import CACHE_MAX, NonRadialError, feeder_arrays, supply_tree
 
-__all__ = ["PowerFlowLimits", "LinDistFlowResult", "lindistflow", "within_limits", "NonRadialError"]
-
-
-class NonRadialError(ValueError):
-    """The energized closed network contains a loop (LinDistFlow needs a radial network)."""
+__all__ = ["PowerFlowLimits", "LinDistFlowResult", "lindistflow", "within_limits", "NonRadialError", "resolve_state"]
 
 
 @dataclass(frozen=True)
@@ -166,122 +160,6 @@ class LinDistFlowResult:
         return out
 
 
-# ===================================================================== per-feeder data
-
-class _FeederData:
-    """Topology-independent arrays of one feeder and the spanning-tree cache."""
-
-    def __init__(self, feeder):
-        self.nb, self.nl = feeder.n_buses, feeder.n_branches
-        self.ends = feeder.branch_ends
-        self.r = np.array([b.r_pu for b in feeder.branches], float)
-        self.x = np.array([b.x_pu for b in feeder.branches], float)
-        self.t2 = np.array([b.tap_pu ** 2 for b in feeder.branches], float)
-        rating = np.array([b.rating_kva for b in feeder.branches], float)
-        self.inv_rating = np.where(np.isfinite(rating) & (rating > 0), 1.0 / rating, 0.0)
-        self.is_switch = np.array([b.kind == "switch" for b in feeder.branches], bool)
-        self.switch_branch = np.flatnonzero(self.is_switch)
-        self.source = feeder.bus_index[feeder.source_bus]
-        self.load_bus = np.array([feeder.bus_index[ld.bus] for ld in feeder.loads], np.int64)
-        self.load_p = np.array([ld.kw for ld in feeder.loads], float) / S_BASE_KVA
-        self.load_q = np.array([ld.kvar for ld in feeder.loads], float) / S_BASE_KVA
-        self.cap_q = feeder.bus_cap_kvar / S_BASE_KVA
-        self.no_damage = np.zeros(feeder.components.n, bool)
-        self.trees: dict[bytes, _Tree] = {}
-        self.states: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-
-
-@dataclass
-class _Tree:
-    on: np.ndarray          # energized bus mask
-    used: np.ndarray        # branch indices in the tree (one per non-source energized bus)
-    child: np.ndarray       # bus fed by each used branch
-    parent: np.ndarray      # bus feeding each used branch
-    direction: np.ndarray   # (n_branches,) +1/-1/0
-    M: np.ndarray           # (n_on, n_used) path matrix over energized buses
-    on_idx: np.ndarray      # indices of energized buses (rows of M)
-    load_row: np.ndarray    # row of M for each load (-1 when its bus is de-energized)
-    T: np.ndarray           # cumulative t^2 product per energized bus
-    coef: np.ndarray        # drop coefficient c / (a T_parent) of each used branch
-    r: np.ndarray
-    x: np.ndarray
-
-
-_DATA: "weakref.WeakKeyDictionary[object, _FeederData]" = weakref.WeakKeyDictionary()
-_CACHE_MAX = 4096
-
-
-def _data(feeder) -> _FeederData:
-    d = _DATA.get(feeder)
-    if d is None:
-        d = _DATA[feeder] = _FeederData(feeder)
-    return d
-
-
-def _build_tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarray) -> _Tree:
-    closed = np.ones(d.nl, bool)
-    closed[d.switch_branch] = switch_closed
-    ends = d.ends
-    live = closed & on[ends[:, 0]] & on[ends[:, 1]]
-    ids = np.flatnonzero(live)
-    n_on = int(on.sum())
-    if len(ids) != n_on - 1:
-        # not a tree: a loop (too many branches) or an energized bus that is not connected
-        names = [feeder.branches[k].name for k in ids if feeder.branches[k].kind == "switch"]
-        raise NonRadialError(
-            f"the energized closed network of {feeder.name} has {n_on} buses and {len(ids)} branches; "
-            f"it must be a tree (closed switches on it: {', '.join(names) or 'none'})")
-    a, b = ends[ids, 0], ends[ids, 1]
-    adj = sp.csr_matrix((np.concatenate([ids, ids]) + 1, (np.concatenate([a, b]), np.concatenate([b, a]))),
-                        shape=(d.nb, d.nb))
-    order, pred = breadth_first_order(adj, d.source, directed=False, return_predecessors=True)
-    if len(order) != n_on:
-        raise NonRadialError(f"{n_on - len(order)} energized bus(es) of {feeder.name} are not connected to the source")
-    kids = order[1:]
-    par = pred[kids]
-    vals = adj[par, kids]
-    vals = vals.toarray() if sp.issparse(vals) else np.asarray(vals)  # one child: scipy returns a sparse matrix
-    used = vals.ravel().astype(np.int64) - 1
-    direction = np.zeros(d.nl, np.int64)
-    direction[used] = np.where(ends[used, 0] == par, 1, -1)
-    # rows of M: energized buses in BFS order; columns: used branches in the order of their child
-    row_of = np.full(d.nb, -1, np.int64)
-    row_of[order] = np.arange(n_on)
-    M = np.zeros((n_on, n_on - 1))
-    col_of_child = np.full(d.nb, -1, np.int64)
-    col_of_child[kids] = np.arange(n_on - 1)
-    # A branch fed from its from-bus: W_to = t^2 (W_from - 2 d); fed from its to-bus (a
-    # regulator walked backwards through a tie): W_from = W_to / t^2 - 2 d, with d = r P + x Q
-    # of the flow in the fed direction. So W_child = a W_parent - 2 c d with (a, c) = (t^2, t^2)
-    # forward and (1 / t^2, 1) backward.
-    fwd = direction[used] > 0
-    t2 = d.t2[used]
-    a_mul = np.where(fwd, t2, 1.0 / t2)
-    c_mul = np.where(fwd, t2, 1.0)
-    T = np.ones(n_on)
-    # BFS order: the parent's row is complete when the child is visited (done once per tree)
-    for c, (j, i) in enumerate(zip(kids, par)):
-        rj, ri = row_of[j], row_of[i]
-        M[rj] = M[ri]
-        M[rj, c] = 1.0
-        T[rj] = T[ri] * a_mul[c]
-    # with U = W / T: U_child = U_parent - 2 d c / (a T_parent)
-    coef = c_mul / (a_mul * T[row_of[par]])
-    load_row = row_of[d.load_bus]
-    return _Tree(on.copy(), used, kids, par, direction, M, order, load_row, T, coef, d.r[used], d.x[used])
-
-
-def _tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarray) -> _Tree:
-    key = on.tobytes() + b"|" + switch_closed.tobytes()
-    t = d.trees.get(key)
-    if t is None:
-        t = _build_tree(feeder, d, on, switch_closed)
-        if len(d.trees) >= _CACHE_MAX:
-            d.trees.pop(next(iter(d.trees)))
-        d.trees[key] = t
-    return t
-
-
 def _switch_array(feeder, switch_closed) -> np.ndarray:
     return feeder.topology.switch_states_array(switch_closed)
 
@@ -292,7 +170,7 @@ def resolve_state(feeder, switch_closed=None, load_served=None, bus_energized=No
     Energized buses come from ``feeder.topology.state(damaged, switch_closed)`` unless given;
     loads default to all loads on energized buses and are always masked by them.
     """
-    d = _data(feeder)
+    d = feeder_arrays(feeder)
     sw = _switch_array(feeder, switch_closed)
     if bus_energized is None:
         if damaged is None:
@@ -300,7 +178,7 @@ def resolve_state(feeder, switch_closed=None, load_served=None, bus_energized=No
             hit = d.states.get(key)
             if hit is None:
                 hit = feeder.topology.state(d.no_damage, sw)
-                if len(d.states) < _CACHE_MAX:
+                if len(d.states) < CACHE_MAX:
                     d.states[key] = hit
             on, served0 = hit
         else:
@@ -338,7 +216,7 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     Raises:
         NonRadialError: the energized closed network is not a tree.
     """
-    d = _data(feeder)
+    d = feeder_arrays(feeder)
     sw, on, served = resolve_state(feeder, switch_closed, load_served, bus_energized, damaged)
     v0 = DEFAULT_LIMITS.source_v_pu if limits is None else limits.source_v_pu
     nb, nl = d.nb, d.nl
@@ -346,7 +224,7 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
         zb = np.zeros(nl)
         return LinDistFlowResult(np.full(nb, np.nan), zb, zb.copy(), zb.copy(), np.zeros(nl, np.int64),
                                  on.copy(), served.copy(), feeder, v0)
-    t = _tree(feeder, d, on, sw)
+    t = supply_tree(feeder, on, sw)
     n_on = len(t.on_idx)
     # injections per energized bus (rows of M): loads minus capacitor kvar
     p = np.zeros(n_on)

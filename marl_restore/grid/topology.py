@@ -196,8 +196,13 @@ class Topology:
         served[has_svc] &= ~damaged[self.load_service_comp[has_svc]]
         return bus_on, served
 
+    def kw_of(self, load_served: np.ndarray) -> float:
+        """Total kW of the loads flagged in ``load_served`` (feeder load order)."""
+        return float(self.load_kw[load_served].sum())
+
     def served_kw(self, damaged: np.ndarray, switch_closed: np.ndarray) -> float:
-        return float(self.load_kw[self.state(damaged, switch_closed)[1]].sum())
+        """kW served under ``damaged`` with the given switch states."""
+        return self.kw_of(self.state(damaged, switch_closed)[1])
 
     # ----------------------------------------------------------------- switching
     def closing_keeps_radial(self, switch_closed: np.ndarray, s: int) -> bool:

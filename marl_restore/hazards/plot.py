@@ -11,11 +11,11 @@ __all__ = ["plot_scenario"]
 
 def plot_scenario(feeder, scenario, path: str | Path, dpi: int = 130) -> Path:
     """Draw ``scenario`` on ``feeder`` and save it as a PNG at ``path``."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib is slow to import
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.collections import LineCollection
+    import matplotlib.pyplot as plt  # lazy: as above
+    from matplotlib.collections import LineCollection  # lazy: as above
 
     roads, comps = feeder.roads, feeder.components
     fig, ax = plt.subplots(figsize=(8.5, 7.0))

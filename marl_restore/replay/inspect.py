@@ -116,11 +116,11 @@ class Replay:
 
     def plot(self, path: str | Path) -> Path:
         """Gantt chart of crews (travel, repair, break, idle, off) plus the served-load curve."""
-        import matplotlib
+        import matplotlib  # lazy: matplotlib is slow to import
 
         matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        from matplotlib.patches import Patch
+        import matplotlib.pyplot as plt  # lazy: as above
+        from matplotlib.patches import Patch  # lazy: as above
 
         ivs = crew_intervals(self)
         t_end = float(self.summary.get("hours", 0.0)) or max((r[1] for v in ivs.values() for r in v), default=1.0)

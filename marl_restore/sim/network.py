@@ -64,7 +64,7 @@ class NetworkState:
 
     @property
     def served_kw(self) -> float:
-        return float(self.topo.load_kw[self.state()[1]].sum())
+        return self.topo.kw_of(self.state()[1])
 
     def section_energized(self, sections: np.ndarray) -> np.ndarray:
         bus_on = self.state()[0]
@@ -122,11 +122,10 @@ class NetworkState:
         n = len(self.known)
         out = np.zeros(n)
         known = self.known
-        base_served = topo.state(known, self.switch_closed)[1]
-        base_kw = float(topo.load_kw[base_served].sum())
+        bus_on, base_served = topo.state(known, self.switch_closed)
+        base_kw = topo.kw_of(base_served)
         svc = topo.comp_is_service
         # service transformers: their bus's load, if the bus is energized under the known damage
-        bus_on = topo.state(known, self.switch_closed)[0]
         idx_svc = np.flatnonzero(known & svc)
         if len(idx_svc):
             load_of_bus = np.bincount(topo.load_bus, weights=topo.load_kw, minlength=self.feeder.n_buses)
@@ -142,7 +141,7 @@ class NetworkState:
                 if topo.comp_section[c] in single:
                     trial = known.copy()
                     trial[c] = False
-                    out[c] = float(topo.load_kw[topo.state(trial, self.switch_closed)[1]].sum()) - base_kw
+                    out[c] = topo.served_kw(trial, self.switch_closed) - base_kw
         self._value_cache = (self.version, out)
         return out
 
@@ -243,7 +242,7 @@ class NetworkState:
                     trial2 = trial.copy()
                     trial2[t] = True
                     bus_on, served = self.topo.state(self.known, trial2)
-                    kw2 = float(self.topo.load_kw[served].sum()) - base
+                    kw2 = self.topo.kw_of(served) - base
                     if kw2 > best and limits_ok(self.feeder, trial2, served, bus_on, self.limits):
                         best = kw2
                 out[s, 2] = best

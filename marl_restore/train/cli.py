@@ -1,4 +1,4 @@
-"""Command-line entry for training (the typer command ``marl-restore train`` calls :func:`train_cli`)."""
+"""Command-line entry for training (the typer command ``marl-restore train`` calls :func:`train_cli`; loads torch)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from pathlib import Path
 
 from ..sim.config import MAX_CREWS
 from .config import TrainConfig
+from .mappo import train
 
 __all__ = ["parse_crews", "parse_feeders", "format_crews", "train_cli"]
 
@@ -58,6 +59,4 @@ def train_cli(out: str | Path = "runs/mappo", feeder: str | None = None, crews: 
     if crews is not None:
         fields["crews"] = parse_crews(crews)
     cfg = TrainConfig(**fields).validate()
-    from .mappo import train  # lazy: keeps `marl-restore --help` free of torch imports
-
     return train(cfg, out, resume=resume, progress=progress, command=command, init_from=init_from)
