@@ -3,8 +3,10 @@
 Crews that are not due get a mask allowing only ``HOLD``. The due crews' actions are applied
 in crew order; if two crews pick the same repair (both masks allowed it), the later one is
 deferred: it stays due and the next ``step`` happens at the same event time for it alone.
-An action outside the mask it was given raises ``ValueError`` (default) or, with
-``illegal_action="hold"``, becomes HOLD and counts a violation.
+Every action is checked before any is applied: an action outside the mask it was given raises
+``ValueError`` and changes nothing (default) or, with ``illegal_action="hold"``, becomes HOLD and
+counts a violation. Actions for agents that are not live are refused. An episode with nothing to
+do (no damage) ends at its first step, as in the AEC env.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from .config import EnvConfig
-from .restore_env import RestorationEnv, make_config
+from .restore_env import RestorationEnv, as_int, make_config
 
 __all__ = ["RestorationParallelEnv", "parallel_env"]
 
@@ -61,22 +63,32 @@ class RestorationParallelEnv(ParallelEnv):
     def step(self, actions: dict):
         sim = self.sim
         hold = self.layout.hold
-        illegal = []
+        unknown = sorted(set(actions) - set(self.agents), key=str)
+        if unknown:
+            raise ValueError(f"parallel step: action(s) for {', '.join(map(repr, unknown))}, which are not live agents "
+                             f"({', '.join(self.agents) or 'none: the episode is over'})")
+        # every action is checked before any is applied: a bad one changes nothing
+        acts, illegal = {}, []
         for agent in self.agents:
             if agent not in actions:
                 raise ValueError(f"parallel step: no action for live agent {agent}")
-            a = int(actions[agent])
+            a = acts[agent] = as_int(actions[agent], f"{agent}: action")
             if not 0 <= a < self.layout.n_actions or not self._masks[agent][a]:
                 illegal.append((agent, a))
         if illegal and self.config.sim.illegal_action == "raise":
             agent, a = illegal[0]
             meaning = sim.describe(a) if 0 <= a < self.layout.n_actions else "out of range"
             raise ValueError(f"{agent}: action {a} ({meaning}) is masked as infeasible at t={sim.t:.3f} h")
+        if self.aec.over_at_reset:  # the one HOLD step of an episode with nothing to do
+            for agent, a in illegal:
+                sim.count_violation(self.aec.agent_index[agent], a)
+            self.aec.over_at_reset = False
+            return self._finish(-self.config.reward.violation * len(illegal))
         bad = {agent for agent, _ in illegal}
         due = set(sim.due_crews())
         for agent in self.agents:
             k = self.aec.agent_index[agent]
-            a = int(actions[agent])
+            a = acts[agent]
             if agent in bad:
                 if k in due:
                     sim.apply(k, a)  # the simulator counts the violation and acts as HOLD
@@ -91,7 +103,10 @@ class RestorationParallelEnv(ParallelEnv):
             sim.apply(k, a)
             self.aec.note_decision(agent)
         acc = sim.advance() if not sim.due_crews() else None
-        r = self.config.reward.reward(acc) if acc is not None else 0.0
+        return self._finish(self.config.reward.reward(acc) if acc is not None else 0.0)
+
+    def _finish(self, r: float):
+        sim = self.sim
         rewards = {a: r for a in self.agents}
         done = sim.done
         terms = {a: bool(done and sim.terminated) for a in self.agents}

@@ -20,16 +20,28 @@ Reward
     ``EnvConfig.reward``), accrued while the simulator advances and given to every crew; the AEC
     cumulative reward of a crew is what accrued since its last decision.
 Infos
-    ``t_h`` (the event time) and ``dt_h`` (time since that crew's last decision), plus the
-    scenario seed and family; all deterministic.
+    Numbers only (third-party clients build tensors from them): ``t_h`` (the event time),
+    ``dt_h`` (time since that crew's last decision) and ``scenario_seed``; all deterministic. The
+    scenario itself (family included) is ``env.unwrapped.scenario``.
 Termination / truncation
     All crews terminate when all load is restored and no damage is left to confirm; all are
     truncated at the horizon.
+An episode with nothing to do
+    A scenario without damage is over before any crew is due. ``reset`` still returns live
+    agents (PettingZoo requires it): the first agent gets a mask that allows only ``HOLD``, and
+    that one step ends the episode (every crew terminated, reward 0).
+Illegal actions
+    A masked action raises ``ValueError``. Clients that sample without the mask (PettingZoo's
+    ``parallel_seed_test``, SuperSuit's vector envs) should pass ``illegal_action="hold"``: a
+    masked or out-of-range action then acts as ``HOLD`` and counts a violation (``-e`` in the
+    reward). An action must be an integer (a non-integral float is refused in both modes).
 """
 
 from __future__ import annotations
 
 import functools
+import operator
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -39,7 +51,7 @@ from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
 from ..grid.loader import load_feeder
-from ..hazards.families import MIXED_FAMILIES, SPLITS
+from ..hazards.families import MIXED_FAMILIES, SPLITS, check_family
 from ..hazards.scenario import Scenario, sample_scenario
 from ..sim.config import SimConfig
 from ..sim.simulator import Simulator
@@ -47,7 +59,28 @@ from .config import EnvConfig
 from .observation import ObservationBuilder
 from .render import render_ansi, render_rgb
 
-__all__ = ["RestorationEnv", "env", "raw_env", "make_config"]
+__all__ = ["RestorationEnv", "env", "raw_env", "make_config", "RESET_OPTIONS", "as_int"]
+
+
+#: the keys ``reset(options=...)`` accepts
+RESET_OPTIONS = frozenset({"scenario", "scenario_seed", "family", "record"})
+
+
+def as_int(value, what: str) -> int:
+    """``value`` as an int: ints, numpy integers, 0-d integer arrays and integral floats; else ValueError."""
+    try:
+        return operator.index(value)
+    except TypeError:
+        pass
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{what} = {value!r} is not an integer")
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} = {value!r} is not an integer") from None
+    if f != f or f in (float("inf"), float("-inf")) or f != int(f):
+        raise ValueError(f"{what} = {value!r} is not an integer (non-integral values are refused, not truncated)")
+    return int(f)
 
 
 class RestorationEnv(AECEnv):
@@ -98,8 +131,11 @@ class RestorationEnv(AECEnv):
                 raise TypeError("options['scenario'] must be a marl_restore Scenario")
             return sc
         family = options.get("family", self.config.family)
+        check_family("reset option 'family'", family)
         if "scenario_seed" in options:
-            seed = int(options["scenario_seed"])
+            seed = as_int(options["scenario_seed"], "reset option 'scenario_seed'")
+            if seed < 0:
+                raise ValueError(f"reset option 'scenario_seed' = {seed}: must be >= 0")
         else:
             lo, hi = SPLITS[self.config.split]
             seed = int(self._np_random.integers(lo, hi))
@@ -117,10 +153,15 @@ class RestorationEnv(AECEnv):
             options: ``{"scenario": Scenario}`` to run a given scenario, or
                 ``{"scenario_seed": int, "family": str}`` to sample a given one.
         """
+        unknown = sorted(map(str, set(options or {}) - RESET_OPTIONS))
+        if unknown:  # a warning, not an error: PettingZoo's api_test resets with options={"options": 1}
+            warnings.warn(f"reset: unknown option(s) {', '.join(map(repr, unknown))} ignored; known: "
+                          f"{', '.join(sorted(RESET_OPTIONS))}", UserWarning, stacklevel=2)
         if seed is not None:
             self._np_random, _ = seeding.np_random(seed)
         self.scenario = self._draw_scenario(options)
         self.sim.reset(self.scenario, record=bool((options or {}).get("record", False)))
+        self.over_at_reset = self.sim.done
         self.agents = list(self.possible_agents)
         self.rewards = {a: 0.0 for a in self.agents}
         self._cumulative_rewards = {a: 0.0 for a in self.agents}
@@ -128,7 +169,10 @@ class RestorationEnv(AECEnv):
         self.truncations = {a: False for a in self.agents}
         self._last_decision_h = {a: 0.0 for a in self.agents}
         self.refresh_infos()
-        self._select()
+        if self.over_at_reset:  # live agents, HOLD only, one step ends it (module docstring)
+            self.agent_selection = self.agents[0]
+        else:
+            self._select()
 
     def note_decision(self, agent: str) -> None:
         """Record that ``agent`` decided now (its next ``dt_h`` counts from here)."""
@@ -138,8 +182,8 @@ class RestorationEnv(AECEnv):
         """Set ``infos`` for the current simulation time."""
         t = float(self.sim.t)
         sc = self.scenario
-        self.infos = {a: {"t_h": t, "dt_h": t - self._last_decision_h[a], "scenario_seed": sc.seed,
-                          "family": sc.family} for a in self.agents}
+        self.infos = {a: {"t_h": t, "dt_h": t - self._last_decision_h[a], "scenario_seed": int(sc.seed)}
+                      for a in self.agents}
 
     def _select(self) -> None:
         if self.sim.done:
@@ -166,7 +210,11 @@ class RestorationEnv(AECEnv):
         if action is None:
             raise ValueError(f"{agent}: action is None while the agent is live; pass an int in "
                              f"[0, {self.layout.n_actions})")
-        self.sim.apply(k, int(action))  # raises on a masked action (default config) before any change
+        action = as_int(action, f"{agent}: action")
+        if self.over_at_reset:
+            self._end_empty_episode(agent, action)
+            return
+        self.sim.apply(k, action)  # raises on a masked action (default config) before any change
         self._cumulative_rewards[agent] = 0.0
         self.note_decision(agent)
         acc = self.sim.advance() if not self.sim.due_crews() else None
@@ -177,6 +225,22 @@ class RestorationEnv(AECEnv):
         self._select()
         if self.render_mode == "human":
             print(self.render_text())
+
+    def _end_empty_episode(self, agent: str, action: int) -> None:
+        """The one step of an episode that was over at reset: HOLD (or a counted violation)."""
+        k = self.agent_index[agent]
+        if action != self.layout.hold:
+            if self.config.sim.illegal_action == "raise":
+                raise ValueError(f"{agent}: action {action} is masked: this episode was over at reset (no damage); "
+                                 f"only HOLD ({self.layout.hold}) is allowed")
+            self.sim.count_violation(k, action)
+        self.over_at_reset = False
+        self._cumulative_rewards[agent] = 0.0
+        penalty = -self.config.reward.violation * float(action != self.layout.hold)
+        self.rewards = {a: penalty for a in self.agents}
+        self._accumulate_rewards()
+        self.refresh_infos()
+        self._select()
 
     # ------------------------------------------------------------------ rendering
     def render_text(self) -> str:
@@ -199,15 +263,19 @@ class RestorationEnv(AECEnv):
 
 
 def make_config(feeder: str = "ieee13", n_crews: int | None = None, family: str = "mixed", **kwargs) -> EnvConfig:
-    """An :class:`EnvConfig` from keyword arguments: ``n_crews`` sets ``sim.n_crews``; the other
+    """An :class:`EnvConfig` from keyword arguments: ``n_crews`` sets ``sim.n_crews``,
+    ``illegal_action="hold"`` sets ``sim.illegal_action`` (see the module docstring); the other
     keywords are :class:`EnvConfig` fields (``split``, ``reward``, ``sim``)."""
-    sim = kwargs.pop("sim", None)
+    given = kwargs.pop("sim", None)
+    illegal = kwargs.pop("illegal_action", None)
+    if n_crews is not None and given is not None and given.n_crews != n_crews:
+        raise ValueError(f"n_crews = {n_crews!r} and sim.n_crews = {given.n_crews!r} disagree: give the crew count once")
+    sim = given or SimConfig()
     if n_crews is not None:
-        if sim is not None and sim.n_crews != n_crews:
-            raise ValueError(f"n_crews = {n_crews!r} and sim.n_crews = {sim.n_crews!r} disagree: give the crew count "
-                             "once")
-        sim = replace(sim or SimConfig(), n_crews=n_crews)
-    return EnvConfig(feeder=str(feeder), family=family, sim=sim or SimConfig(), **kwargs)
+        sim = replace(sim, n_crews=n_crews)
+    if illegal is not None:
+        sim = replace(sim, illegal_action=illegal)
+    return EnvConfig(feeder=str(feeder), family=family, sim=sim, **kwargs)
 
 
 def raw_env(feeder: str = "ieee13", n_crews: int | None = None, family: str = "mixed",

@@ -223,21 +223,27 @@ class Simulator:
         return kind.upper()
 
     def apply(self, k: int, a: int) -> None:
-        """Commit crew ``k``'s action ``a`` at the current time."""
+        """Commit crew ``k``'s action ``a`` at the current time.
+
+        A masked or out-of-range action raises ``ValueError`` before any change, or with
+        ``illegal_action="hold"`` acts as HOLD and counts a violation.
+        """
         if k not in self._due:
             raise ValueError(f"crew_{k} is not due for a decision at t={self.t:.3f} h (due: {self._due})")
         a = int(a)
         L = self.layout
-        if not 0 <= a < L.n_actions:
-            raise ValueError(f"crew_{k}: action {a} is outside the action space [0, {L.n_actions})")
+        in_range = 0 <= a < L.n_actions
         m = self.mask(k)
-        if not m[a] and self.config.illegal_action == "raise":
+        legal = in_range and bool(m[a])
+        if not legal and self.config.illegal_action == "raise":
+            if not in_range:
+                raise ValueError(f"crew_{k}: action {a} is outside the action space [0, {L.n_actions})")
             raise ValueError(f"crew_{k}: action {a} ({self.describe(a)}) is masked as infeasible at "
-                                 f"t={self.t:.3f} h; {int(m.sum())} actions are feasible (HOLD={L.hold})")
+                             f"t={self.t:.3f} h; {int(m.sum())} actions are feasible (HOLD={L.hold})")
         self._due.remove(k)
         self.metrics.decisions += 1
         self.metrics.decision_times.add(self.t)
-        if not m[a]:
+        if not legal:
             self.count_violation(k, a)
             a = L.hold
         kind, i = L.decode(a)
