@@ -17,7 +17,7 @@ from scipy import stats as _st
 from ..policies.episode import METRIC
 
 __all__ = ["SUMMARY_METRICS", "summary_table", "formatted_summary", "per_family_table", "per_feeder_table",
-           "paired_comparison", "format_paired", "iqm", "iqm_bootstrap_ci", "iqm_table", "fmt_num",
+           "paired_comparison", "paired_differences", "format_paired", "TIE_ATOL", "TIE_RTOL", "iqm", "iqm_bootstrap_ci", "iqm_table", "fmt_num",
            "SCENARIO_KEYS"]
 
 #: (column, header) of the summary table, as in Table II of the paper (plus replans and violations)
@@ -99,7 +99,22 @@ def per_feeder_table(df: pd.DataFrame, **kw) -> pd.DataFrame:
     return summary_table(df, by=("feeder", "n_crews", "method"), **kw)
 
 
+#: paired differences within ``max(TIE_ATOL, TIE_RTOL * |value|)`` are ties (1 Wh of ENS; float noise
+#: between two methods that made the same decisions is ~1e-13 MWh)
+TIE_ATOL = 1e-6
+TIE_RTOL = 1e-9
+
+
+def paired_differences(a: np.ndarray, b: np.ndarray, atol: float = TIE_ATOL, rtol: float = TIE_RTOL) -> np.ndarray:
+    """``a - b`` with differences within the tie tolerance set to exactly 0."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = a - b
+    tol = np.maximum(atol, rtol * np.maximum(np.abs(a), np.abs(b)))
+    return np.where(np.abs(d) <= tol, 0.0, d)
+
+
 def _wilcoxon_p(d: np.ndarray) -> float:
+    """Two-sided Wilcoxon signed-rank p of paired differences (ties, i.e. zeros, dropped); 1.0 when all tie."""
     d = d[np.isfinite(d)]
     if len(d) == 0:
         return float("nan")
@@ -111,25 +126,25 @@ def _wilcoxon_p(d: np.ndarray) -> float:
         return 1.0
 
 
-def paired_comparison(df: pd.DataFrame, metric: str = "ens_mwh",
-                      methods: Sequence[str] | None = None) -> pd.DataFrame:
-    """Every ordered pair of methods (A, B) compared on the scenarios both ran.
+def paired_comparison(df: pd.DataFrame, metric: str = "ens_mwh", methods: Sequence[str] | None = None,
+                      atol: float = TIE_ATOL, rtol: float = TIE_RTOL) -> pd.DataFrame:
+    """Every pair of methods (A before B in method order, each pair once) on the scenarios both ran.
 
+    Differences within ``max(atol, rtol * |value|)`` count as ties (float noise is not a win).
     Columns: ``a``, ``b``, ``metric``, ``n`` (paired scenarios with finite values),
-    ``median_diff`` (median of A - B), ``p_value`` (two-sided Wilcoxon signed-rank on A - B;
-    1.0 when all differences are zero), ``a_beats_b`` (share of scenarios with A strictly
-    lower), ``b_beats_a``, ``ties``.
+    ``median_diff`` (median of A - B), ``p_value`` (two-sided Wilcoxon signed-rank on A - B, ties
+    dropped; 1.0 when all tie), ``a_beats_b`` (share of scenarios with A lower), ``b_beats_a``, ``ties``.
     """
     keys = [k for k in SCENARIO_KEYS if k in df.columns]
     if methods is None:
         methods = list(dict.fromkeys(df["method"]))
     wide = df.pivot_table(index=keys, columns="method", values=metric, aggfunc="first", dropna=False)
     rows = []
-    for a, b in itertools.permutations(methods, 2):
+    for a, b in itertools.combinations(methods, 2):
         if a not in wide.columns or b not in wide.columns:
             continue
         pair = wide[[a, b]].astype(float).dropna()
-        d = (pair[a] - pair[b]).to_numpy()
+        d = paired_differences(pair[a].to_numpy(), pair[b].to_numpy(), atol, rtol)
         n = len(d)
         rows.append({
             "a": a, "b": b, "metric": metric, "n": n,
@@ -144,12 +159,17 @@ def paired_comparison(df: pd.DataFrame, metric: str = "ens_mwh",
 
 
 def format_paired(pc: pd.DataFrame) -> pd.DataFrame:
-    """:func:`paired_comparison` with readable strings."""
+    """:func:`paired_comparison` with readable strings (wins, losses and ties of A against B)."""
+    def pct(v):
+        return "-" if not np.isfinite(v) else f"{100 * v:.0f}%"
+
     return pd.DataFrame({
         "A": pc["a"], "B": pc["b"], "n": pc["n"].astype(str),
         "median A-B": [fmt_num(v) for v in pc["median_diff"]],
         "Wilcoxon p": [("-" if not np.isfinite(p) else f"{p:.3g}") for p in pc["p_value"]],
-        "A beats B": [("-" if not np.isfinite(s) else f"{100 * s:.0f}%") for s in pc["a_beats_b"]],
+        "A better": [pct(v) for v in pc["a_beats_b"]],
+        "B better": [pct(v) for v in pc["b_beats_a"]],
+        "ties": [pct(v) for v in pc["ties"]],
     })
 
 

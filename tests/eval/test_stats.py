@@ -45,11 +45,11 @@ def test_wilcoxon_clear_shift_and_identical():
     base = rng.uniform(10, 50, size=30)
     df = _frame({"good": list(base), "bad": list(base + 5 + rng.uniform(0, 1, 30)), "same": list(base)})
     pc = stats.paired_comparison(df).set_index(["a", "b"])
-    assert len(pc) == 6  # ordered pairs
+    assert list(pc.index) == [("good", "bad"), ("good", "same"), ("bad", "same")]  # each pair once, method order
     assert pc.loc[("good", "bad"), "p_value"] < 1e-4
     assert pc.loc[("good", "bad"), "median_diff"] < -5
     assert pc.loc[("good", "bad"), "a_beats_b"] == 1.0
-    assert pc.loc[("bad", "good"), "a_beats_b"] == 0.0
+    assert pc.loc[("good", "bad"), "b_beats_a"] == 0.0
     assert pc.loc[("good", "same"), "p_value"] == 1.0
     assert pc.loc[("good", "same"), "median_diff"] == 0.0
     assert pc.loc[("good", "same"), "ties"] == 1.0
@@ -60,11 +60,10 @@ def test_share_of_wins_arithmetic():
     # A vs B per scenario: 1<2 win, 5>3 loss, 4=4 tie, 0<9 win, 7<8 win -> A beats B in 3/5
     df = _frame({"A": [1, 5, 4, 0, 7], "B": [2, 3, 4, 9, 8]})
     pc = stats.paired_comparison(df).set_index(["a", "b"])
-    ab, ba = pc.loc[("A", "B")], pc.loc[("B", "A")]
+    ab = pc.loc[("A", "B")]
     assert ab["a_beats_b"] == pytest.approx(3 / 5)
     assert ab["b_beats_a"] == pytest.approx(1 / 5)
     assert ab["ties"] == pytest.approx(1 / 5)
-    assert ba["a_beats_b"] == pytest.approx(1 / 5)
     assert ab["median_diff"] == pytest.approx(-1.0)  # diffs -1, 2, 0, -9, -1
     assert ab["n"] == 5
 
@@ -119,3 +118,23 @@ def test_summary_table_skips_nan():
     assert s.loc["A", "ens_mwh_median"] == 2.0 and s.loc["A", "n"] == 3
     assert math.isnan(s.loc["B", "ens_mwh_median"])
     assert stats.formatted_summary(s).loc["B", "ENS (MWh)"] == "-"
+
+
+def test_float_noise_is_a_tie_not_a_win():
+    """30 scenarios: 27 differ by < 3e-13 MWh (the same decisions, other float order), 1 win, 2 losses."""
+    rng = np.random.default_rng(1)
+    base = rng.uniform(50, 300, 30)
+    noise = rng.uniform(-2.6e-13, 2.6e-13, 30)
+    b = base + noise
+    b[0] -= 5.0   # B better
+    b[1] += 4.0   # A better... by 4 MWh
+    b[2] -= 3.0   # B better
+    df = _frame({"A": list(base), "B": list(b)})
+    pc = stats.paired_comparison(df).set_index(["a", "b"]).loc[("A", "B")]
+    assert pc["a_beats_b"] == pytest.approx(1 / 30) and pc["b_beats_a"] == pytest.approx(2 / 30)
+    assert pc["ties"] == pytest.approx(27 / 30)
+    # Wilcoxon with the 27 ties as zeros (dropped by zero_method="wilcox"): p 0.59, the issue's figure,
+    # where comparing d < 0 exactly had made it "A beats B 30 %, p 0.41"
+    assert pc["p_value"] == pytest.approx(0.593, abs=1e-3)
+    d = stats.paired_differences(np.array([100.0, 100.0, 1e9]), np.array([100.0 + 5e-7, 100.0 + 2e-6, 1e9 + 0.5]))
+    np.testing.assert_allclose(d, [0.0, -2e-6, 0.0], rtol=1e-6)  # 1 Wh absolute; 1e-9 relative (0.5 of 1e9)
