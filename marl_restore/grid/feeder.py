@@ -94,7 +94,8 @@ class FeederSettings:
 
     Attributes:
         territory_across_km: the schematic coordinates are scaled so the feeder spans this
-            many km along its longer side [6 for ieee13, 10 for ieee123].
+            many km along its longer side [6 for ieee13, 10 for ieee123; 0 (the default) derives
+            it from the total line length, see :func:`~marl_restore.grid.loader.default_territory_km`].
         pole_spacing_m: one pole/span component per this much overhead length [75].
         customers_per_kw: customers per kW of load where loads.csv gives none [0.25].
         line_ampacity_a: line rating where lines.csv gives no ``ampacity_a`` [400].
@@ -102,7 +103,7 @@ class FeederSettings:
     """
 
     name: str
-    territory_across_km: float = 6.0
+    territory_across_km: float = 0.0
     pole_spacing_m: float = 75.0
     customers_per_kw: float = 0.25
     line_ampacity_a: float = 400.0

@@ -11,7 +11,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
-__all__ = ["FeederFormatError", "Table", "read_table"]
+__all__ = ["FeederFormatError", "Table", "read_table", "MAX_FILE_BYTES"]
+
+#: the largest feeder file read (the IEEE 8500 lines are about 1 MB)
+MAX_FILE_BYTES = 64 * 2**20
 
 
 class FeederFormatError(ValueError):
@@ -29,6 +32,9 @@ class FeederFormatError(ValueError):
         self.problem = problem
         where = f"{self.file}" + (f", row {row}" if row is not None else "")
         super().__init__(f"{where}: {problem}")
+
+    def __reduce__(self):  # picklable: worker processes send it back to the parent whole
+        return (type(self), (self.file, self.row, self.problem))
 
 
 @dataclass
@@ -108,6 +114,12 @@ def read_table(folder: Path, name: str, required: Iterable[str], optional: bool 
         if optional:
             return None
         raise FeederFormatError(path, None, "required file is missing")
+    if not path.resolve().is_relative_to(folder.resolve()):
+        raise FeederFormatError(path, None, "is a link to a file outside the feeder folder; copy the file into the "
+                                            "folder instead")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise FeederFormatError(path, None, f"is {path.stat().st_size / 2**20:.0f} MiB; a feeder file may hold at most "
+                                            f"{MAX_FILE_BYTES // 2**20} MiB")
     try:
         with path.open(newline="", encoding="utf-8-sig") as fh:
             reader = csv.DictReader(fh)
@@ -117,10 +129,18 @@ def read_table(folder: Path, name: str, required: Iterable[str], optional: bool 
                 if None in rec:  # more cells than header columns
                     raise FeederFormatError(path, reader.line_num - 1, "row has more cells than the header")
                 rows.append({k.strip(): (v if v is not None else "") for k, v in rec.items()})
+    except FeederFormatError:
+        raise
     except UnicodeDecodeError as exc:
         raise FeederFormatError(path, None, f"not UTF-8 text ({exc.reason})") from None
+    except ValueError as exc:  # NUL bytes and the like
+        raise FeederFormatError(path, None, f"not a CSV text file ({exc})") from None
+    except csv.Error as exc:
+        raise FeederFormatError(path, None, f"not a CSV file ({exc})") from None
     header = [h.strip() for h in header]
     missing = [c for c in required if c not in header]
     if missing:
-        raise FeederFormatError(path, 0, f"missing column(s) {', '.join(missing)}; header is {', '.join(header)}")
+        shown = ", ".join(header)
+        shown = shown if len(shown) <= 200 else shown[:200] + " ..."
+        raise FeederFormatError(path, 0, f"missing column(s) {', '.join(missing)}; header is {shown}")
     return Table(path, rows)

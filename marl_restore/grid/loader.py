@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+import re
+import warnings
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Iterable
@@ -30,9 +32,10 @@ import numpy as np
 from .feeder import (BRANCH_KINDS, PROTECTION_KINDS, S_BASE_KVA, Branch, Bus, Capacitor, Depot, Feeder, FeederSettings,
                      Load, ProtectiveDevice)
 from .io import FeederFormatError, Table, read_table
+from .powerflow import DEFAULT_LIMITS, lindistflow
 
-__all__ = ["load_feeder", "builtin_feeders", "load_folder", "derive_protection", "LineCode", "LineRecord",
-           "TransformerRecord"]
+__all__ = ["load_feeder", "builtin_feeders", "load_folder", "derive_protection", "default_territory_km", "LineCode",
+           "LineRecord", "TransformerRecord", "FeederWarning"]
 
 _LENGTH_TO_KM = {"ft": 0.0003048, "kft": 0.3048, "mi": 1.609344, "km": 1.0, "m": 0.001, "none": 0.0}
 #: Underground cables are recognised by their shunt capacitance (OH lines ~15 nF/mi, cables > 150).
@@ -107,6 +110,15 @@ def _nodes_count(tab: Table, row: int, rec: dict, col: str = "n_phases") -> int:
     return n
 
 
+#: a feeder name goes into file names: letters, digits, ``_ . -``, not starting with a dot
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+#: upper bounds of the settings (each keeps the derived components and road graph bounded)
+_SETTING_MAX = {"territory_across_km": 500.0, "pole_spacing_m": 10_000.0, "customers_per_kw": 10.0,
+                "line_ampacity_a": 1e5, "road_spacing_km": 50.0}
+#: settings for which 0 means "derive"
+_SETTING_ZERO_OK = ("road_spacing_km", "territory_across_km")
+
+
 def read_settings(folder: Path) -> FeederSettings:
     """``settings.csv`` (optional): the feeder's assumptions; the folder name is the default name."""
     tab = read_table(folder, "settings.csv", ["key", "value"], optional=True)
@@ -119,13 +131,33 @@ def read_settings(folder: Path) -> FeederSettings:
             if key not in known:
                 raise tab.error(row, f"unknown setting {key!r}; known: {', '.join(sorted(known))}")
             values[key] = rec["value"].strip() if key == "name" else tab.float(row, rec, "value")
-            if key != "name" and (values[key] < 0 or (values[key] == 0 and key != "road_spacing_km")):
+            if key == "name":
+                continue
+            if values[key] < 0 or (values[key] == 0 and key not in _SETTING_ZERO_OK):
                 raise tab.error(row, f"setting {key!r} must be positive")
+            if values[key] > _SETTING_MAX[key]:
+                raise tab.error(row, f"setting {key!r} = {values[key]:g} is above its bound {_SETTING_MAX[key]:g}")
+        if "pole_spacing_m" in values and values["pole_spacing_m"] < MIN_POLE_SPACING_M:
+            raise tab.error(None, f"setting 'pole_spacing_m' = {values['pole_spacing_m']:g} is below "
+                                  f"{MIN_POLE_SPACING_M:g} m (poles are 60-90 m apart)")
+    name = str(values["name"])
+    if not _NAME.fullmatch(name):
+        where = "settings.csv" if tab is not None else "the folder name"
+        raise FeederFormatError(folder / "settings.csv" if tab is not None else folder, None,
+                                f"feeder name {name!r} (from {where}) must be 1-64 letters, digits, '_', '.' or '-', "
+                                "not starting with '.' (it names files)")
     return FeederSettings(**values)  # type: ignore[arg-type]
 
 
-def read_buses(folder: Path, settings: FeederSettings) -> tuple[tuple[Bus, ...], str]:
-    """``buses.csv``: buses scaled to the territory (the longer side spans ``territory_across_km``), and the source."""
+def default_territory_km(total_line_km: float) -> float:
+    """The territory a feeder is scaled to when ``settings.csv`` gives none: the side of a square
+    holding ``LINE_KM_PER_KM2`` km of line per km^2 (IEEE 123's density: ~12 km of line over its
+    10 km territory), at least ``MIN_TERRITORY_KM`` (6 km; IEEE 13)."""
+    return float(max(MIN_TERRITORY_KM, math.sqrt(max(total_line_km, 0.0) / LINE_KM_PER_KM2)))
+
+
+def read_buses(folder: Path) -> tuple[tuple[Bus, ...], str]:
+    """``buses.csv``: buses in the file's own coordinates (:func:`scale_buses` maps them to the territory), and the source."""
     tab = read_table(folder, "buses.csv", ["bus", "x", "y", "base_kv_ll", "n_phases", "is_source"])
     tab.unique("bus")
     raw = []
@@ -141,13 +173,19 @@ def read_buses(folder: Path, settings: FeederSettings) -> tuple[tuple[Bus, ...],
         raise tab.error(None, f"{len(sources)} source buses ({', '.join(sources)}); exactly one is allowed")
     xs = np.array([b[1] for b in raw])
     ys = np.array([b[2] for b in raw])
-    span = max(xs.max() - xs.min(), ys.max() - ys.min())
-    if not math.isfinite(span):
+    if not math.isfinite(max(xs.max() - xs.min(), ys.max() - ys.min())):
         raise tab.error(None, "the bus coordinates span more than a float can hold; use coordinates of a plausible size")
-    scale = settings.territory_across_km / span if span > 0 else 1.0
-    buses = tuple(Bus(n, float((x - xs.min()) * scale), float((y - ys.min()) * scale), kv, nph, src)
-                  for (n, x, y, kv, nph, src) in raw)
-    return buses, sources[0]
+    return tuple(Bus(n, x, y, kv, nph, src) for (n, x, y, kv, nph, src) in raw), sources[0]
+
+
+def scale_buses(buses: tuple[Bus, ...], across_km: float) -> tuple[Bus, ...]:
+    """Buses shifted to the origin and scaled so that the longer side spans ``across_km``."""
+    xs = np.array([b.x_km for b in buses])
+    ys = np.array([b.y_km for b in buses])
+    span = max(xs.max() - xs.min(), ys.max() - ys.min())
+    scale = across_km / span if span > 0 else 1.0
+    return tuple(replace(b, x_km=float((b.x_km - xs.min()) * scale), y_km=float((b.y_km - ys.min()) * scale))
+                 for b in buses)
 
 
 class _BusRef:
@@ -491,21 +529,69 @@ def read_depots(folder: Path, buses: tuple[Bus, ...], max_offset_km: float) -> t
 #: bounds on sizes derived from a folder (each keeps memory bounded; a larger value is an error)
 MAX_LINE_KM = 1000.0
 MAX_LOAD_KW = 1e6
+MAX_COMPONENTS = 100_000
+MAX_ROAD_NODES = 250_000
+MIN_POLE_SPACING_M = 10.0
 #: depots may lie at most this many territory widths outside the feeder's bounding box
 MAX_DEPOT_OFFSET_ACROSS = 2.0
+#: the default territory (:func:`default_territory_km`)
+LINE_KM_PER_KM2 = 0.12
+MIN_TERRITORY_KM = 6.0
+
+
+def _check_sizes(folder: Path, lines: dict[str, LineRecord], used: set[str], settings: FeederSettings) -> None:
+    """Refuse folders whose derived components or road grid would be unreasonably large; warn on unused lines."""
+    spacing_km = settings.pole_spacing_m / 1000.0
+    poles = sum(max(1, int(round(ln.length_km / spacing_km))) for ln in lines.values()
+                if not ln.is_switch and not ln.underground)
+    if poles > MAX_COMPONENTS:
+        raise FeederFormatError(folder / "lines.csv", None, f"{poles} pole components at pole_spacing_m = "
+                                f"{settings.pole_spacing_m:g} (at most {MAX_COMPONENTS}); check the lengths and units")
+    across = settings.territory_across_km * (1 + 2 * MAX_DEPOT_OFFSET_ACROSS)
+    nodes = (across / max(0.2, settings.road_spacing_km or settings.territory_across_km / 10.0) + 3) ** 2
+    if nodes > MAX_ROAD_NODES:
+        raise FeederFormatError(folder / "settings.csv", None, f"the road grid would have about {nodes:.0f} nodes "
+                                f"(at most {MAX_ROAD_NODES}); raise road_spacing_km or lower territory_across_km")
+    unused = sorted((ln.row, ln.name) for key, ln in lines.items() if key not in used)
+    if unused:
+        shown = ", ".join(f"row {r} ({n})" for r, n in unused[:8]) + (" ..." if len(unused) > 8 else "")
+        warnings.warn(f"{folder / 'lines.csv'}: {len(unused)} row(s) not used by branches.csv are ignored: {shown}",
+                      FeederWarning, stacklevel=3)
+
+
+def _check_intact_feasible(feeder: Feeder) -> None:
+    """Warn (with the worst bus and branch) when the intact feeder violates the default limits."""
+    res = lindistflow(feeder)
+    problems = res.violations(DEFAULT_LIMITS)
+    if problems:
+        warnings.warn(f"{feeder.folder}: the intact feeder violates the default power-flow limits under LinDistFlow "
+                      f"({'; '.join(problems[:2])}{'; ...' if len(problems) > 2 else ''}). Switching that energizes "
+                      "more of it will be refused by the mask (closing is allowed only within limits); repairs "
+                      "are not limited. Set regulator taps in regulators.csv or pass other PowerFlowLimits.",
+                      FeederWarning, stacklevel=3)
 
 
 def load_folder(folder: Path) -> Feeder:
     """Read a feeder folder (no caching; :func:`load_feeder` caches)."""
     settings = read_settings(folder)
-    buses, source = read_buses(folder, settings)
-    bus = _BusRef(buses)
+    raw_buses, source = read_buses(folder)
+    bus = _BusRef(raw_buses)
     lines = read_lines(folder, bus, read_linecodes(folder), settings, MAX_LINE_KM)
-    branches, _ = read_branches(folder, buses, source, bus, lines, read_transformers(folder, bus))
-    return Feeder(settings.name, buses, branches, read_loads(folder, bus, settings, MAX_LOAD_KW),
-                  read_capacitors(folder, bus), read_protection(folder, branches, buses, source),
-                  read_depots(folder, buses, MAX_DEPOT_OFFSET_ACROSS * settings.territory_across_km), settings,
-                  source, str(folder))
+    branches, used = read_branches(folder, raw_buses, source, bus, lines, read_transformers(folder, bus))
+    if not settings.territory_across_km:
+        settings = replace(settings, territory_across_km=default_territory_km(sum(ln.length_km for ln in lines.values())))
+    _check_sizes(folder, lines, used, settings)
+    buses = scale_buses(raw_buses, settings.territory_across_km)
+    feeder = Feeder(settings.name, buses, branches, read_loads(folder, bus, settings, MAX_LOAD_KW),
+                    read_capacitors(folder, bus), read_protection(folder, branches, buses, source),
+                    read_depots(folder, buses, MAX_DEPOT_OFFSET_ACROSS * settings.territory_across_km), settings,
+                    source, str(folder))
+    _check_intact_feasible(feeder)
+    return feeder
+
+
+class FeederWarning(UserWarning):
+    """A feeder folder loads, but something in it is probably not what its author meant."""
 
 
 def _data_root() -> Path:
@@ -516,13 +602,26 @@ def builtin_feeders() -> tuple[str, ...]:
     return tuple(sorted(p.name for p in _data_root().iterdir() if p.is_dir() and (p / "buses.csv").is_file()))
 
 
+def _stamps(folder: Path) -> tuple:
+    """What identifies a folder's content: each file's name, size and modification time."""
+    out = []
+    for p in sorted(folder.iterdir()):
+        if p.is_file():
+            st = p.stat()
+            out.append((p.name, st.st_size, st.st_mtime_ns))
+    return tuple(out)
+
+
 @functools.lru_cache(maxsize=16)
-def _load_cached(folder: str) -> Feeder:
+def _load_cached(folder: str, stamps: tuple) -> Feeder:
     return load_folder(Path(folder))
 
 
 def load_feeder(name_or_path: str | Path | Feeder) -> Feeder:
     """Load a built-in feeder by name (``"ieee13"``, ``"ieee123"``) or a feeder folder.
+
+    A built-in name always means the built-in feeder (a folder of that name in the working
+    directory is ``./ieee13``). Loaded feeders are cached per folder until one of its files changes.
 
     Raises:
         FeederFormatError: the folder is malformed (the message names file, row and problem).
@@ -531,11 +630,12 @@ def load_feeder(name_or_path: str | Path | Feeder) -> Feeder:
     if isinstance(name_or_path, Feeder):
         return name_or_path
     text = str(name_or_path)
-    if text.lower() in builtin_feeders() and not Path(text).is_dir():
+    if text.lower() in builtin_feeders():
         folder = _data_root() / text.lower()
     else:
         folder = Path(text)
         if not folder.is_dir():
             raise FileNotFoundError(
                 f"feeder {text!r} is neither a built-in feeder ({', '.join(builtin_feeders())}) nor a folder")
-    return _load_cached(str(folder.resolve()))
+    folder = folder.resolve()
+    return _load_cached(str(folder), _stamps(folder))

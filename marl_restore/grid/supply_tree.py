@@ -11,6 +11,7 @@ products. Trees are cached per feeder, keyed by the energized-bus and switch-sta
 from __future__ import annotations
 
 import weakref
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,8 @@ from scipy.sparse.csgraph import breadth_first_order
 
 from .feeder import S_BASE_KVA
 
-__all__ = ["FeederArrays", "SupplyTree", "NonRadialError", "feeder_arrays", "supply_tree", "CACHE_MAX"]
+__all__ = ["FeederArrays", "SupplyTree", "NonRadialError", "feeder_arrays", "supply_tree", "CACHE_MAX",
+           "CACHE_MAX_BYTES"]
 
 
 class NonRadialError(ValueError):
@@ -45,7 +47,8 @@ class FeederArrays:
         self.load_q = np.array([ld.kvar for ld in feeder.loads], float) / S_BASE_KVA
         self.cap_q = feeder.bus_cap_kvar / S_BASE_KVA
         self.no_damage = np.zeros(feeder.components.n, bool)
-        self.trees: dict[bytes, SupplyTree] = {}
+        self.trees: OrderedDict[bytes, SupplyTree] = OrderedDict()  # LRU, bounded by CACHE_MAX_BYTES
+        self.tree_bytes = 0
         self.states: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
 
@@ -66,10 +69,18 @@ class SupplyTree:
     r: np.ndarray
     x: np.ndarray
 
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the tree's arrays."""
+        return int(sum(getattr(self, f).nbytes for f in self.__dataclass_fields__))
+
 
 _DATA: "weakref.WeakKeyDictionary[object, FeederArrays]" = weakref.WeakKeyDictionary()
-#: cached trees and states per feeder
+#: at most this many cached trees and states per feeder ...
 CACHE_MAX = 4096
+#: ... and at most this many bytes of cached trees per feeder (a tree's path matrix is dense: about
+#: 134 kB on ieee123, so 4096 of them would be 0.55 GB per process)
+CACHE_MAX_BYTES = 32 * 2**20
 
 
 def feeder_arrays(feeder) -> FeederArrays:
@@ -142,9 +153,13 @@ def supply_tree(feeder, bus_energized: np.ndarray, switch_closed: np.ndarray) ->
     d, on, switch_closed = feeder_arrays(feeder), np.asarray(bus_energized, bool), np.asarray(switch_closed, bool)
     key = on.tobytes() + b"|" + switch_closed.tobytes()
     t = d.trees.get(key)
-    if t is None:
-        t = _build_tree(feeder, d, on, switch_closed)
-        if len(d.trees) >= CACHE_MAX:
-            d.trees.pop(next(iter(d.trees)))
-        d.trees[key] = t
+    if t is not None:
+        d.trees.move_to_end(key)
+        return t
+    t = _build_tree(feeder, d, on, switch_closed)
+    d.trees[key] = t
+    d.tree_bytes += t.nbytes
+    while len(d.trees) > 1 and (d.tree_bytes > CACHE_MAX_BYTES or len(d.trees) > CACHE_MAX):
+        _, old = d.trees.popitem(last=False)  # least recently used
+        d.tree_bytes -= old.nbytes
     return t
