@@ -1,16 +1,19 @@
-"""Atomic file writes: write to a temporary file beside the target, then rename it into place.
+"""Writing files safely: atomically (a temporary file beside the target, then a rename), under safe names.
 
 A reader never sees a partial file, and a failed write leaves the previous file untouched.
+:func:`safe_name` turns labels (feeder names, methods, families) into file-name parts that
+cannot leave the folder they are written in.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_open"]
+__all__ = ["atomic_open", "safe_name", "inside"]
 
 
 @contextmanager
@@ -30,3 +33,18 @@ def atomic_open(path: str | Path, mode: str = "w", encoding: str | None = None):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def safe_name(part: str) -> str:
+    """``part`` with every character outside ``[A-Za-z0-9_.+-]`` replaced by ``_`` and no leading dot."""
+    out = re.sub(r"[^A-Za-z0-9_.+-]", "_", str(part)).lstrip(".")
+    return out or "_"
+
+
+def inside(folder: str | Path, name: str) -> Path:
+    """``folder / name`` after checking that it stays inside ``folder`` (ValueError otherwise)."""
+    folder = Path(folder)
+    path = folder / name
+    if not path.resolve().is_relative_to(folder.resolve()):
+        raise ValueError(f"file name {name!r} would leave the folder {folder}")
+    return path

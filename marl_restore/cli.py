@@ -6,6 +6,8 @@ Subcommands import their modules (and through them numpy, torch, pandas, ...) wh
 
 from __future__ import annotations
 
+import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -26,6 +28,27 @@ err_console = Console(stderr=True, soft_wrap=True)
 def fail(message: str, code: int = 2) -> None:
     err_console.print(f"[bold red]error:[/] {message}")
     raise typer.Exit(code)
+
+
+def _writable_file(path: Path, option: str) -> Path:
+    """Check, before any work, that ``path`` can be written (its folder exists or can be made)."""
+    if path.is_dir():
+        fail(f"{option} {path}: is a folder; give a file name")
+    _writable_dir(path.parent, option, shown=path)
+    return path
+
+
+def _writable_dir(folder: Path, option: str, shown: Path | None = None) -> Path:
+    """Check, before any work, that files can be written in ``folder`` (made if missing)."""
+    shown = folder if shown is None else shown
+    probe = folder
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        fail(f"{option} {shown}: {probe} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        fail(f"{option} {shown}: {probe} is not writable")
+    return folder
 
 
 def _feeder(name: str):
@@ -68,6 +91,8 @@ def scenario(
 
     if family not in FAMILIES:
         fail(f"unknown family {family!r}; choose one of {', '.join(FAMILIES)}")
+    if plot is not None:
+        _writable_file(plot, "--plot")
     fd = _feeder(feeder)
     sc = sample_scenario(fd, family, seed)
     hz = sc.hazard
@@ -182,6 +207,8 @@ def simulate(
         fail(f"unknown family {family!r}; choose one of {', '.join(FAMILIES)}")
     if policy not in available_policies():
         fail(f"unknown policy {policy!r}; available: {', '.join(available_policies())}")
+    if record is not None:
+        _writable_file(record, "--record") if record.suffix == ".jsonl" else _writable_dir(record, "--record")
     fd = _feeder(feeder)
     try:
         cfg = make_config(feeder, family=family, sim=SimConfig(n_crews=crews, horizon_h=horizon_h)).validate()
@@ -261,6 +288,7 @@ def eval_cmd(
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for the mappo method (default: the shipped one)"),
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads per worker (learned policies)"),
+    resume: bool = typer.Option(False, help="skip the episodes an interrupted run with the same settings finished"),
 ) -> None:
     """Run every method on exactly the same scenarios and report Table II-style statistics."""
     from .eval import EvalConfig, evaluate, save_results
@@ -268,6 +296,9 @@ def eval_cmd(
     from .eval.stats import format_paired, iqm_table, paired_comparison, per_family_table, summary_table
 
     names = tuple(m.strip() for m in methods.split(",") if m.strip())
+    _writable_dir(out, "--out")
+    if record_dir is not None:
+        _writable_dir(record_dir, "--record-dir")
     fd = _feeder(feeder)
     options = {m: o for m in names if (o := _policy_options(m, checkpoint if m == "mappo" else None, fd.name))}
     if checkpoint is not None and "mappo" not in names:
@@ -280,7 +311,14 @@ def eval_cmd(
     except ValueError as exc:
         fail(str(exc))
     t0 = time.perf_counter()
-    df = evaluate(cfg, progress=True)
+    partial = out / "results.partial.jsonl"
+    try:
+        df = evaluate(cfg, progress=True, partial=partial, resume=resume)
+    except ValueError as exc:
+        fail(str(exc))
+    except KeyboardInterrupt:
+        fail(f"interrupted; the finished episodes are kept in {partial}: run the same command with --resume to "
+             "continue", code=130)
     wall = time.perf_counter() - t0
     paths = save_results(df, cfg, out)
     console.print(format_table(summary_table(df), title=f"{feeder}, K={crews}, {family}, {scenarios} scenarios "
@@ -306,10 +344,21 @@ def replay(
     """Inspect a recorded episode: summary and timeline, one crew, the state at a time, a Gantt chart."""
     from .replay import ReplayFormatError, load_replay
 
+    if at is not None and not (math.isfinite(at) and at >= 0):
+        fail(f"--at {at}: give a time in hours >= 0")
+    if plot is not None:
+        _writable_file(plot, "--plot")
     try:
         rep = load_replay(file)
-    except (ReplayFormatError, FileNotFoundError) as exc:
+    except (ReplayFormatError, FileNotFoundError, IsADirectoryError) as exc:
         fail(str(exc))
+    try:
+        _show_replay(rep, agent, at, plot, limit)
+    except (KeyError, TypeError, ValueError) as exc:  # a well-formed file whose records do not fit together
+        fail(f"{file}: the replay's records are inconsistent ({type(exc).__name__}: {exc})")
+
+
+def _show_replay(rep, agent, at, plot, limit) -> None:
     h = rep.header
     console.print(f"[bold]{h['feeder']}[/] · {h['family']} · seed {h['scenario_seed']} · {h.get('label', '')} · "
                   f"K={h.get('n_crews')} · version {h.get('library_version')}")

@@ -9,20 +9,25 @@ Writing the results is :mod:`.results`'s job.
 
 from __future__ import annotations
 
+import json
 import math
+import os
+from dataclasses import asdict
 from pathlib import Path
 
 import pandas as pd
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+from .._atomic import atomic_open, inside, safe_name
 from ..envs.config import EnvConfig
+from ..grid.loader import load_feeder
 from ..envs.restore_env import env as make_env
 from ..policies import METRICS, TIMING_METRICS, make_policy, policy_module, run_episode
 from ..replay.recorder import RecordingEnv
 from ..workers import WorkerPool, set_torch_threads
 from .config import EvalConfig, scenario_list
 
-__all__ = ["evaluate", "TIMING_COLUMNS", "KEY_COLUMNS", "METRIC_COLUMNS", "deterministic_columns"]
+__all__ = ["evaluate", "PartialResults", "TIMING_COLUMNS", "KEY_COLUMNS", "METRIC_COLUMNS", "deterministic_columns"]
 
 #: identifying columns of each row, in order
 KEY_COLUMNS = ("method", "feeder", "n_crews", "family", "seed", "scenario", "fingerprint")
@@ -54,7 +59,8 @@ def _run_task(env_cfg: EnvConfig, method: str, options: dict, index: int, seed: 
     policy = make_policy(method, **options)
     run_env = e
     if record_dir:
-        target = Path(record_dir) / f"{method}__{e.unwrapped.feeder.name}_K{env_cfg.n_crews}__{family}_{seed}.jsonl"
+        name = f"{safe_name(method)}__{safe_name(e.unwrapped.feeder.name)}_K{env_cfg.n_crews}__{safe_name(family)}_{seed}"
+        target = inside(record_dir, name + ".jsonl")
         run_env = RecordingEnv(e, target, label=method)
         run_env.set_explainer(policy)
     metrics = run_episode(run_env, policy, options={"scenario_seed": int(seed), "family": family}, seed=int(seed))
@@ -84,35 +90,110 @@ def _progress() -> Progress:
                     TimeElapsedColumn(), TimeRemainingColumn(), transient=False)
 
 
-def evaluate(cfg: EvalConfig, progress: bool = True) -> pd.DataFrame:
+def _config_key(cfg: EvalConfig) -> dict:
+    """What must match for finished rows of an earlier run to count as this run's (not workers or output paths)."""
+    d = asdict(cfg)
+    for k in ("workers", "record_dir", "torch_threads"):
+        d.pop(k)
+    d["methods"] = sorted(d["methods"])
+    return json.loads(json.dumps(d, sort_keys=True, default=str))
+
+
+class PartialResults:
+    """Finished rows streamed to a JSON-lines file as they arrive, so an interrupted run loses nothing.
+
+    Line 1 holds the configuration; ``resume`` reads the rows of an earlier run of the same
+    configuration back (a file of another configuration is refused).
+    """
+
+    def __init__(self, path: str | Path, cfg: EvalConfig, resume: bool):
+        self.path = Path(path)
+        self.rows: list[dict] = []
+        key = _config_key(cfg)
+        if resume and self.path.is_file():
+            lines = self.path.read_text(encoding="utf-8").splitlines()
+            try:
+                head = json.loads(lines[0]) if lines else {}
+                rows = []
+                for line in lines[1:]:
+                    try:
+                        rows.append(json.loads(line))
+                    except json.JSONDecodeError:  # the line being written when the run died
+                        break
+            except json.JSONDecodeError:
+                head, rows = {}, []
+            if head.get("config") != key:
+                raise ValueError(f"{self.path}: these partial results are of another configuration; run without "
+                                 "--resume (they will be replaced) or with the configuration they were made with")
+            self.rows = rows
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_open(self.path, "w", encoding="utf-8") as fh:  # rewrite: drops a torn last line
+            fh.write(json.dumps({"config": key}) + "\n")
+            for r in self.rows:
+                fh.write(json.dumps(r) + "\n")
+        self._fh = open(self.path, "a", encoding="utf-8")
+
+    def done(self) -> set[tuple[str, int]]:
+        return {(r["method"], int(r["scenario"])) for r in self.rows}
+
+    def add(self, rows: list[dict]) -> None:
+        for r in rows:
+            self._fh.write(json.dumps(r) + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self.rows.extend(rows)
+
+    def close(self, remove: bool) -> None:
+        self._fh.close()
+        if remove:
+            self.path.unlink(missing_ok=True)
+
+
+def evaluate(cfg: EvalConfig, progress: bool = True, partial: str | Path | None = None,
+             resume: bool = False) -> pd.DataFrame:
     """Run every method of ``cfg`` on every scenario of :func:`scenario_list`; one row per pair.
 
     Columns: :data:`KEY_COLUMNS` then :data:`METRIC_COLUMNS`. Rows are sorted by method (in
     ``cfg.methods`` order) then scenario order.
+
+    Args:
+        partial: stream finished rows to this JSON-lines file (removed when the run completes).
+        resume: with ``partial``, skip the (method, scenario) pairs an interrupted run of the
+            same configuration finished.
     """
     cfg.validate()
+    load_feeder(cfg.feeder)  # a malformed feeder fails here, whole, not inside a worker
     env_cfg = cfg.env_config()
     scenarios = scenario_list(cfg)
-    tasks = [(m, i, s, f) for m in cfg.methods for i, (s, f) in enumerate(scenarios)]
+    store = PartialResults(partial, cfg, resume) if partial is not None else None
+    finished = store.done() if store is not None else set()
+    rows: list[dict] = list(store.rows) if store is not None else []
+    tasks = [(m, i, s, f) for m in cfg.methods for i, (s, f) in enumerate(scenarios) if (m, i) not in finished]
     if cfg.record_dir:
         Path(cfg.record_dir).mkdir(parents=True, exist_ok=True)
-    workers = min(cfg.workers, len(tasks))
+    workers = min(cfg.workers, max(len(tasks), 1))
     chunks = [[t] for t in tasks] if workers <= 1 else _chunks(tasks, workers)
     modules = tuple(sorted({policy_module(m) for m in cfg.methods} - {""}))
-    rows: list[dict] = []
     bar = _progress() if progress else None
-    with WorkerPool(workers if workers > 1 else 0, modules=modules, torch_threads=cfg.torch_threads) as pool:
-        if bar is not None:
-            bar.start()
-            tid = bar.add_task(f"{cfg.feeder} K={cfg.n_crews} {cfg.family}", total=len(tasks))
-        try:
+    complete = False
+    try:
+        with WorkerPool(workers if workers > 1 else 0, modules=modules, torch_threads=cfg.torch_threads) as pool:
+            if bar is not None:
+                bar.start()
+                tid = bar.add_task(f"{cfg.feeder} K={cfg.n_crews} {cfg.family}", total=len(scenarios) * len(cfg.methods),
+                                   completed=len(rows))
             for j, chunk_rows in pool.unordered(_run_chunk, [(cfg, env_cfg, c) for c in chunks]):
                 rows.extend(chunk_rows)
+                if store is not None:
+                    store.add(chunk_rows)
                 if bar is not None:
                     bar.advance(tid, len(chunks[j]))
-        finally:
-            if bar is not None:
-                bar.stop()
+        complete = True
+    finally:
+        if bar is not None:
+            bar.stop()
+        if store is not None:
+            store.close(remove=complete)
     order = {m: k for k, m in enumerate(cfg.methods)}
     rows.sort(key=lambda r: (order[r["method"]], r["scenario"]))
     df = pd.DataFrame(rows)

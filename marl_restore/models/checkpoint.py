@@ -105,8 +105,25 @@ def load_checkpoint(path) -> dict:
     return ck
 
 
+#: bounds on a checkpoint's model_config, checked before the network is built (a forged config must not
+#: allocate gigabytes)
+MODEL_BOUNDS = {"hidden": (1, 4096), "layers": (1, 16), "gru_hidden": (1, 4096), "heads": (1, 16)}
+
+
+def _check_model_config(mc, path) -> None:
+    if not isinstance(mc, dict):
+        raise CheckpointError(f"{path}: model_config must be a dict, not {type(mc).__name__}")
+    for key, (lo, hi) in MODEL_BOUNDS.items():
+        v = mc.get(key, lo)
+        if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+            raise CheckpointError(f"{path}: model_config {key} = {v!r} is outside [{lo}, {hi}]")
+    if mc.get("conv", "sage") not in ("sage", "gatv2"):
+        raise CheckpointError(f"{path}: model_config conv = {mc.get('conv')!r} is not 'sage' or 'gatv2'")
+
+
 def model_from_checkpoint(ck: dict, path="checkpoint") -> RestorationPolicyNet:
     """Build the network of a loaded checkpoint and load its weights (strictly)."""
+    _check_model_config(ck.get("model_config"), path)
     try:
         model = RestorationPolicyNet.from_config(ck["model_config"])
     except TypeError as exc:

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from ..sim.metrics import critical_t95_min, hourly_integral
-from .format import read_episode
+from .format import check_header, read_episode
 
 __all__ = ["Replay", "load_replay", "crew_intervals"]
 
@@ -198,6 +198,7 @@ def crew_intervals(rep: Replay) -> dict[str, list[tuple[float, float, str]]]:
 def load_replay(path: str | Path) -> Replay:
     """Load a recorded episode (raises ``ReplayFormatError`` naming the bad line)."""
     header, records, summary = read_episode(path)
+    check_header(path, header)
     ev = pd.DataFrame([r for r in records if r["type"] == "event"])
     dec = pd.DataFrame([r for r in records if r["type"] == "decision"])
     if ev.empty:

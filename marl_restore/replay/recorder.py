@@ -18,6 +18,7 @@ import numpy as np
 from pettingzoo.utils.wrappers import BaseWrapper
 
 from .. import __version__
+from .._atomic import inside, safe_name
 from ..grid.components import CLASS_NAMES
 from ..policies import GreedyValuePolicy, env_info, run_episode
 from ..sim.crews import CrewStatus
@@ -148,7 +149,8 @@ class RecordingEnv(BaseWrapper):
         summary.update(terminated=bool(sim.terminated), truncated=bool(sim.truncated and not sim.terminated))
         path = self.target
         if path.suffix != ".jsonl":
-            path = path / f"{u.feeder.name}_{sc.family}_{sc.seed}_{self.label}.jsonl"
+            path = inside(path, "_".join(safe_name(p) for p in (u.feeder.name, sc.family, sc.seed, self.label))
+                          + ".jsonl")
         write_episode(path, header, records, summary)
         self._written = True
         self.written.append(path)

@@ -60,6 +60,7 @@ class TrainConfig:
             ``--init-from`` weights) let the learner act, sampling at ``temperature``, and fit the
             expert's action in the states the learner reaches (DAgger), which removes the
             compounding error of cloning on the expert's states only.
+        torch_threads: torch intra-op threads of the learner process (rollout workers use one).
     """
 
     feeders: tuple[str, ...] = (EnvConfig.feeder,)
@@ -96,6 +97,7 @@ class TrainConfig:
     temperature: float = 1.0
     expert: str = "switch-greedy"
     dagger: bool = False
+    torch_threads: int = 1
 
     # ------------------------------------------------------------------ checks
     def validate(self) -> "TrainConfig":
@@ -117,6 +119,8 @@ class TrainConfig:
                      "gru_hidden"):
             if not is_int(getattr(self, name)) or getattr(self, name) < 1:
                 bad(name, "must be an integer >= 1")
+        if not is_int(self.torch_threads) or not 1 <= self.torch_threads <= 256:
+            bad("torch_threads", "must be an integer in [1, 256]")
         for name in ("workers", "eval_every", "eval_scenarios", "bc_warmstart_updates", "seed"):
             if not is_int(getattr(self, name)) or getattr(self, name) < 0:
                 bad(name, "must be an integer >= 0")

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import shlex
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -36,7 +37,7 @@ from .rollout import RolloutPool, eval_tasks, graph_edges_for, sample_tasks
 __all__ = ["train", "RunningMeanStd", "RolloutBatch", "build_batch", "ppo_update", "evaluate_policy"]
 
 #: TrainConfig fields that may change when resuming a run (everything else must match)
-RESUMABLE_CHANGES = ("updates", "workers", "eval_every", "eval_scenarios", "eval_crews")
+RESUMABLE_CHANGES = ("updates", "workers", "eval_every", "eval_scenarios", "eval_crews", "torch_threads")
 
 
 class RunningMeanStd:
@@ -240,6 +241,28 @@ def _check_resume(saved: TrainConfig, cfg: TrainConfig, out: Path) -> None:
                          + f". Only {', '.join(RESUMABLE_CHANGES)} may change on resume.")
 
 
+def _rng_state(rng: np.random.Generator) -> dict:
+    """The generator's state as builtins a ``weights_only`` checkpoint can hold (128-bit ints as strings)."""
+    st = rng.bit_generator.state
+    return {"bit_generator": st["bit_generator"], "state": {k: str(v) for k, v in st["state"].items()},
+            "has_uint32": int(st["has_uint32"]), "uinteger": int(st["uinteger"])}
+
+
+def _set_rng_state(rng: np.random.Generator, saved: dict) -> None:
+    rng.bit_generator.state = {"bit_generator": saved["bit_generator"],
+                               "state": {k: int(v) for k, v in saved["state"].items()},
+                               "has_uint32": int(saved["has_uint32"]), "uinteger": int(saved["uinteger"])}
+
+
+#: what a run writes before its first checkpoint (a folder holding only these is a failed start)
+_BOOTSTRAP = {"config.json", "command.txt", "tb"}
+
+
+def _failed_start(out: Path) -> bool:
+    """The folder holds only the files a run writes before its first checkpoint."""
+    return {p.name for p in out.iterdir()} <= _BOOTSTRAP
+
+
 def _progress(enabled: bool):
     if not enabled:
         return None
@@ -267,6 +290,8 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
     cfg = cfg.validate()
     out = Path(out_dir)
     ck = None
+    for tmp in out.glob(".*.tmp") if out.is_dir() else ():  # left by a save that was killed
+        tmp.unlink()
     if resume:
         last = out / "last.pt"
         if not last.is_file():
@@ -274,8 +299,10 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         ck = load_checkpoint(last)
         _check_resume(TrainConfig.from_dict(ck["train_config"]), cfg, out)
     elif out.exists() and any(out.iterdir()):
-        raise FileExistsError(f"{out}: run directory exists and is not empty; pass resume=True (--resume) to "
-                              "continue it from last.pt, or choose a new --out")
+        if not _failed_start(out):
+            raise FileExistsError(f"{out}: run directory exists and is not empty; pass resume=True (--resume) to "
+                                  "continue it from last.pt, or choose a new --out")
+        shutil.rmtree(out / "tb", ignore_errors=True)  # a run that died before its first checkpoint: start over
     out.mkdir(parents=True, exist_ok=True)
     with atomic_open(out / "config.json", "w", encoding="utf-8") as fh:
         fh.write(json.dumps({"marl_restore_version": __version__, "train_config": cfg.to_dict()}, indent=2) + "\n")
@@ -283,6 +310,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
     with open(out / "command.txt", "a") as fh:
         fh.write(cmd + "\n")
 
+    torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     net = RestorationPolicyNet(cfg.hidden, cfg.layers, cfg.conv, cfg.gru_hidden)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
@@ -306,11 +334,15 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
     writer = SummaryWriter(str(tb))
     print(f"TensorBoard logs: {tb}  (tensorboard --logdir {tb})")
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
+    if ck is not None and "rng" in ck["extra"]:  # every random stream continues where the saved run stopped
+        _set_rng_state(rng, ck["extra"]["rng"])
+        torch.set_rng_state(ck["extra"]["torch_rng"])
     pool = RolloutPool(cfg.workers)
     bar = _progress(progress)
 
     def extra():
-        return {"value_norm": vnorm.state(), "reward_scale": float(cfg.reward_scale)}
+        return {"value_norm": vnorm.state(), "reward_scale": float(cfg.reward_scale), "rng": _rng_state(rng),
+                "torch_rng": torch.get_rng_state()}
 
     def validate(step: int) -> dict:
         """Greedy episodes on the validation seeds, logged at ``step``."""

@@ -64,6 +64,37 @@ def test_run_directory_and_resume(toy_feeder, tmp_path):
     assert [s for s, _ in _scalars(run)["losses/policy"]] == [1, 2]
 
 
+def test_resumed_run_is_bit_identical_to_an_uninterrupted_one(toy_feeder, tmp_path):
+    """3 updates straight vs 1 update, then --resume to 3: every tensor, the optimizer and the best metric equal."""
+    kw = dict(updates=3, epochs=2, minibatch_size=8, eval_every=2)
+    train(_tiny(toy_feeder, **kw), tmp_path / "straight", progress=False)
+    train(_tiny(toy_feeder, **{**kw, "updates": 1}), tmp_path / "cut", progress=False)
+    train(_tiny(toy_feeder, **kw), tmp_path / "cut", resume=True, progress=False)
+    a, b = load_checkpoint(tmp_path / "straight" / "last.pt"), load_checkpoint(tmp_path / "cut" / "last.pt")
+    assert a["update"] == b["update"] == 3
+    for k in a["state_dict"]:
+        assert torch.equal(a["state_dict"][k], b["state_dict"][k]), k
+    assert a["best_metric"] == b["best_metric"]
+    assert a["extra"]["value_norm"] == b["extra"]["value_norm"] and a["extra"]["rng"] == b["extra"]["rng"]
+    sa, sb = a["optimizer"]["state"], b["optimizer"]["state"]
+    assert all(torch.equal(sa[i]["exp_avg"], sb[i]["exp_avg"]) for i in sa)
+
+
+def test_a_run_that_failed_before_its_first_checkpoint_can_be_rerun(toy_feeder, tmp_path):
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    (run / "command.txt").write_text("marl-restore train\n")
+    (run / "tb").mkdir()
+    (run / ".last.pt.abc123.tmp").write_bytes(b"half a checkpoint")  # a killed save
+    train(_tiny(toy_feeder), run, progress=False)
+    assert (run / "last.pt").is_file() and not list(run.glob(".*.tmp"))
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError):
+        train(_tiny(toy_feeder), tmp_path / "other", progress=False)
+
+
 def test_resume_without_last_refused(toy_feeder, tmp_path):
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         train(_tiny(toy_feeder), tmp_path / "fresh", resume=True, progress=False)
