@@ -155,7 +155,7 @@ def _policy_options(policy: str, checkpoint: Optional[Path], feeder_name: str) -
         if checkpoint is not None:
             fail(f"--checkpoint is for the mappo method; {policy!r} takes none")
         return {}
-    from .models.checkpoint import CheckpointError, load_checkpoint  # lazy: loads torch
+    from .models.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
     from .policies import pretrained_path, shipped_feeders
 
     if checkpoint is None:
@@ -164,8 +164,8 @@ def _policy_options(policy: str, checkpoint: Optional[Path], feeder_name: str) -
                  "give --checkpoint PATH")
         return {}
     try:
-        load_checkpoint(checkpoint)
-    except (CheckpointError, FileNotFoundError) as exc:
+        model_from_checkpoint(load_checkpoint(checkpoint), checkpoint)  # the network too: a forged size fails here
+    except (CheckpointError, FileNotFoundError, IsADirectoryError) as exc:
         fail(f"--checkpoint {exc}")
     return {"checkpoint": str(checkpoint.resolve())}
 
@@ -404,11 +404,16 @@ def _show_replay(rep, agent, at, plot, limit) -> None:
 
 
 def main() -> None:  # console-script entry point
+    """Run the CLI; every error, usage errors included, is one line on stderr and a non-zero exit."""
     install_sigterm_as_interrupt()
     try:
-        app()
-    except KeyboardInterrupt:
+        rc = app(standalone_mode=False)
+    except typer.TyperException as exc:  # a bad option value or a missing argument
+        err_console.print(f"[bold red]error:[/] {' '.join(exc.format_message().split())} (see --help)")
+        sys.exit(getattr(exc, "exit_code", 2))
+    except (KeyboardInterrupt, typer.Abort):
         sys.exit(130)
+    sys.exit(rc if isinstance(rc, int) else 0)
 
 
 if __name__ == "__main__":
