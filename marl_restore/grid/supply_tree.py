@@ -79,8 +79,8 @@ _DATA: "weakref.WeakKeyDictionary[object, FeederArrays]" = weakref.WeakKeyDictio
 #: at most this many cached trees and states per feeder ...
 CACHE_MAX = 4096
 #: ... and at most this many bytes of cached trees per feeder (a tree's path matrix is dense: about
-#: 134 kB on ieee123, so 4096 of them would be 0.55 GB per process)
-CACHE_MAX_BYTES = 32 * 2**20
+#: 134 kB on ieee123, so 4096 of them would be 0.55 GB per process; 60 hold what a few episodes reuse)
+CACHE_MAX_BYTES = 8 * 2**20
 
 
 def feeder_arrays(feeder) -> FeederArrays:
