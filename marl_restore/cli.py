@@ -340,6 +340,23 @@ def replay(
         console.print(f"  Gantt chart written to {rep.plot(plot)}")
 
 
+@app.command()
+def view(
+    files: list[Path] = typer.Argument(..., help="a recorded episode (.jsonl), or two of one scenario to compare"),
+    out: Optional[Path] = typer.Option(None, help="HTML file to write (default: beside the first replay, .html)"),
+    feeder: Optional[str] = typer.Option(None, help="feeder folder, when the replay's feeder is not built in"),
+) -> None:
+    """Write a self-contained HTML viewer of an episode (map, crews, served load, Gantt, decisions)."""
+    from .replay import ReplayFormatError
+    from .replay.viewer import ViewerError, write_viewer
+
+    try:
+        path = write_viewer(files, out, feeder=feeder)
+    except (ReplayFormatError, ViewerError, FileNotFoundError) as exc:
+        fail(str(exc))
+    console.print(f"viewer written to {path} ({path.stat().st_size / 1e6:.2f} MB); open it in a browser")
+
+
 def main() -> None:  # console-script entry point
     try:
         app()

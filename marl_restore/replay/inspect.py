@@ -87,19 +87,32 @@ class Replay:
         d = self.decisions
         return d[d["crew"] == crew].reset_index(drop=True)
 
+    def damage_times(self) -> dict[int, tuple[float, float]]:
+        """Per damaged component: ``(t_known_h, t_repaired_h)``, 0 if known from the start, inf if never.
+
+        A component counts as known (repaired) at ``t`` when that time is ``<= t``; :meth:`state_at`
+        and the viewer both read the damage from this.
+        """
+        inf = float("inf")
+        known0 = set(int(i) for i in self.header.get("known_at_0", []))
+        out = {int(i): [0.0 if int(i) in known0 else inf, inf] for i in self.header.get("damaged", [])}
+        ev = self.events[self.events["event"].isin(("ticket", "repair_end"))]
+        for kind, c, t in zip(ev["event"], ev["component"] if len(ev) else (), ev["t_h"]):
+            row = out.setdefault(int(c), [inf, inf])
+            j = 0 if kind == "ticket" else 1
+            row[j] = min(row[j], float(t))
+        return {c: (tk, tr) for c, (tk, tr) in out.items()}
+
     def state_at(self, t_h: float) -> dict:
         """Damage known and unknown, crews' last status and the energized share at ``t_h``."""
         names = self.header["component_names"]
-        damaged = set(self.header.get("damaged", []))
-        known = set(self.header.get("known_at_0", []))
-        repaired = set()
-        ev = self.events[self.events["t_h"] <= t_h + 1e-9]
-        for _, e in ev.iterrows():
-            if e["event"] == "ticket":
-                known.add(int(e["component"]))
-            elif e["event"] == "repair_end":
-                repaired.add(int(e["component"]))
-        st = ev[ev["event"] == "state"]
+        tol = t_h + 1e-9
+        times = self.damage_times()
+        damaged = set(int(i) for i in self.header.get("damaged", []))
+        known = {c for c, (tk, _) in times.items() if tk <= tol}
+        repaired = {c for c, (_, tr) in times.items() if tr <= tol}
+        st = self.served_curve()
+        st = st[st["t_h"] <= tol]
         served = float(st["served_kw"].iloc[-1]) if len(st) else float("nan")
         crews = {}
         for crew, rows in crew_intervals(self).items():

@@ -7,6 +7,12 @@ marginal value, the reward since the crew's last decision, the greedy-value choi
 state (a counterfactual), and -- for policies that expose them through
 ``explain(observation, agent) -> {"probs": array, "value": float}`` -- the top-k action
 probabilities and the critic's value. When the episode ends the file is written atomically.
+
+Besides the simulator's events, a file holds one ``trip`` event per drive (crew, task, target,
+road ``nodes``, effective ``pre_km`` before the first node, ``post_km`` after the last, arrival
+``t_end_h``), from which the viewer places crews along their routes; the header lists the roads
+closed from the start (``roads_closed_at_0``) and each crew's depot (``crew_depots``). Files
+written before these were added have neither and still load.
 """
 
 from __future__ import annotations
@@ -138,6 +144,9 @@ class RecordingEnv(BaseWrapper):
             "component_names": list(u.feeder.components.names),
             "damaged": [int(i) for i in sc.damaged_indices],
             "known_at_0": [int(i) for i in sc.initial_known],
+            # for the viewer (files without them still load): roads shut from the start, each crew's depot
+            "roads_closed_at_0": [int(e) for e in np.flatnonzero(sc.road_closed & (sc.road_close_h <= 0.0))],
+            "crew_depots": [int(d) for d in sim.depot_of],
         }
         summary = sim.metrics.summary()
         summary.update(terminated=bool(sim.terminated), truncated=bool(sim.truncated and not sim.terminated))

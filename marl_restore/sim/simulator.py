@@ -299,6 +299,10 @@ class Simulator:
         self.version[k] += 1
         self.task_end_h[k] = self.t + self.trips[k].duration_h
         self._push(EventKind.TRAVEL_END, self.task_end_h[k], k, target)
+        if self.record:  # the route, so that replays can place the crew along it at any time
+            self._log("trip", crew=k, task=TaskKind(int(kind)).name.lower(), target=int(target),
+                      nodes=[int(n) for n in nodes], pre_km=round(float(pre_km), 6), post_km=round(float(leg_km), 6),
+                      t_end_h=round(float(self.task_end_h[k]), 6))
 
     def _credit_travel(self, k: int, km: float) -> None:
         self.metrics.travel_km += km
