@@ -249,9 +249,14 @@ def eval_cmd(
     record_dir: Optional[Path] = typer.Option(None, help="record every episode as a replay file in this folder"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for the mappo method (default: the shipped one)"),
+    html: bool = typer.Option(False, "--html", help="with --record-dir: also write an HTML viewer beside each replay"),
 ) -> None:
     """Run every method on exactly the same scenarios and report Table II-style statistics."""
     import time
+
+    if html and record_dir is None:
+        fail("--html writes a viewer beside each replay: give --record-dir too")
+    started = time.time()
 
     from .eval.report import format_frame, format_table
     from .eval.runner import EvalConfig, evaluate, save_results
@@ -279,6 +284,24 @@ def eval_cmd(
     if len(cfg.methods) > 1:
         console.print(format_frame(format_paired(paired_comparison(df, "ens_mwh")), title="Paired ENS comparison")[0])
     console.print(f"wall time {wall:.1f} s; results in {paths['csv'].parent if 'csv' in paths else out}")
+    if html:
+        _write_viewers(record_dir, since=started - 1.0)
+
+
+def _write_viewers(record_dir: Path, since: float) -> None:
+    """An HTML viewer beside each replay in ``record_dir`` written since ``since`` (this run's)."""
+    from rich.progress import track
+
+    from .replay import ReplayFormatError
+    from .replay.viewer import ViewerError, write_viewer
+
+    fresh = [p for p in sorted(record_dir.glob("*.jsonl")) if p.stat().st_mtime >= since]
+    try:
+        for p in track(fresh, description="viewers", console=err_console, transient=True):
+            write_viewer([p])
+    except (ReplayFormatError, ViewerError) as exc:
+        fail(str(exc))
+    console.print(f"{len(fresh)} HTML viewers written beside the replays in {record_dir}")
 
 
 @app.command()

@@ -54,8 +54,16 @@ def read_episode(path: str | Path) -> tuple[dict, list[dict], dict]:
     if not path.is_file():
         raise FileNotFoundError(f"replay file {path} does not exist")
     header, records, summary = None, [], None
-    with path.open(encoding="utf-8") as fh:
-        for n, line in enumerate(fh, start=1):
+    with path.open("rb") as fh:
+        for n, raw in enumerate(fh, start=1):
+            if n == 1 and raw[:2] == b"\x1f\x8b":
+                raise ReplayFormatError(f"{path}, line 1: a gzip-compressed file; decompress it first "
+                                        f"(gunzip) to get the .jsonl replay")
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise ReplayFormatError(f"{path}, line {n}: not UTF-8 text (byte {raw[exc.start]:#04x} at column "
+                                        f"{exc.start + 1})") from None
             if not line.strip():
                 continue
             if summary is not None:

@@ -25,7 +25,7 @@ from typing import Sequence
 from .._atomic import atomic_open
 from .format import ReplayFormatError
 from .inspect import STATUS_COLORS, Replay, load_replay
-from .viewer_data import STATUSES, US_PER_H, feeder_geometry, replay_data
+from .viewer_data import STATUSES, US_PER_H, check_replay, feeder_geometry, replay_data
 
 __all__ = ["ViewerError", "build_viewer", "write_viewer", "viewer_path_for"]
 
@@ -37,14 +37,25 @@ class ViewerError(ValueError):
 
 
 def _load(path: Path) -> Replay:
+    if path.is_dir():
+        raise ViewerError(f"{path} is a folder, not a replay file (.jsonl)")
     try:
-        return load_replay(path)
-    except IsADirectoryError:
-        raise ViewerError(f"{path} is a folder, not a replay file") from None
+        rep = load_replay(path)
     except (ReplayFormatError, FileNotFoundError):
         raise
     except OSError as exc:
         raise ViewerError(f"cannot read {path}: {exc.strerror or exc}") from None
+    check_replay(rep)
+    return rep
+
+
+def _pane(rep: Replay, feeder) -> dict:
+    try:
+        return replay_data(rep, feeder)
+    except (ReplayFormatError, ViewerError):
+        raise
+    except (KeyError, TypeError, ValueError, IndexError) as exc:  # fields of the wrong type or range
+        raise ReplayFormatError(f"{rep.path}: a malformed replay ({type(exc).__name__}: {exc})") from None
 
 
 def _feeder_of(rep: Replay, feeder: str | None):
@@ -59,7 +70,8 @@ def _feeder_of(rep: Replay, feeder: str | None):
             return load_feeder(str(name))
         except (FileNotFoundError, FeederFormatError, ValueError) as exc:
             err = exc
-    raise ViewerError(f"{rep.path}: cannot load its feeder {names[0]!r} ({err}); pass the feeder folder with --feeder")
+    hint = "" if feeder else "; pass the feeder folder with --feeder"
+    raise ViewerError(f"{rep.path}: cannot load its feeder {names[0]!r} ({err}){hint}")
 
 
 def _scenario_key(rep: Replay) -> tuple:
@@ -97,7 +109,7 @@ def build_viewer(paths: Sequence[str | Path], feeder: str | None = None) -> str:
     _check_same_scenario(reps)
     fd = _feeder_of(reps[0], feeder)
     data = {"format": 1, "us_per_h": US_PER_H, "statuses": list(STATUSES), "status_colors": _status_colors(),
-            "feeder": feeder_geometry(fd), "panes": [replay_data(r, fd) for r in reps]}
+            "feeder": feeder_geometry(fd), "panes": [_pane(r, fd) for r in reps]}
     payload = json.dumps(data, separators=(",", ":"), allow_nan=False, ensure_ascii=False).replace("<", "\\u003c")
     h = reps[0].header
     title = f"{h['feeder']} · {h.get('family', '')} · seed {h.get('scenario_seed')} · " + \

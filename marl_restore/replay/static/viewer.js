@@ -498,7 +498,13 @@
       const tr = el("tr", { id: p.id + "-dec-" + i, "data-index": i });
       if (r === j) tr.classList.add("now");
       if (p.sel.dec === i) tr.classList.add("sel");
-      const top = d.top && d.top[i] ? " · p=" + (d.top[i][1] / 1e6).toFixed(2) : "";
+      let top = "";
+      if (d.top && d.top[i]) {
+        const tk = d.top[i];
+        let pc = null;
+        for (let k = 0; k < tk.length; k += 3) if (tk[k] === d.a[i]) pc = tk[k + 1] / 1e6;
+        top = pc === null ? " · p < " + (tk[tk.length - 2] / 1e6).toFixed(2) : " · p=" + pc.toFixed(2);
+      }
       const diff = d.ag && d.ag[i] === 0 ? "≠ greedy" : "";
       tr.append(el("td", { class: "t" }, fmtH(d.t[i])), el("td", {}, "crew_" + d.crew[i]),
                 el("td", {}, str(p, d.m[i]) + top), el("td", { class: "diff" }, diff));
