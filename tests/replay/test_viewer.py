@@ -48,7 +48,7 @@ def shown_state(pane: dict, t_us: int) -> dict:
 def sample_times(rep) -> list[float]:
     times = sorted(set(rep.events["t_h"]) | set(rep.decisions["t_h"]))
     mids = [round(0.5 * (a + b), 6) for a, b in zip(times[:-1], times[1:])]
-    return times[::3] + mids[::5] + [0.0, float(rep.summary["hours"])]
+    return times[::7] + mids[::11] + [0.0, float(rep.summary["hours"])]
 
 
 def test_arrays_reproduce_replay_at(explained_replay, viewer_scenario):

@@ -58,10 +58,14 @@ def browser():
 
 
 def open_viewer(driver, html: Path) -> None:
+    from selenium.common.exceptions import TimeoutException
     from selenium.webdriver.support.ui import WebDriverWait
 
     driver.get(html.resolve().as_uri())
-    WebDriverWait(driver, 20).until(lambda d: d.execute_script("return document.documentElement.dataset.ready"))
+    try:
+        WebDriverWait(driver, 15).until(lambda d: d.execute_script("return document.documentElement.dataset.ready"))
+    except TimeoutException:
+        pytest.fail(f"the viewer did not finish its first draw in 15 s; browser log: {driver.get_log('browser')}")
 
 
 def move_slider(driver, t_h: float) -> int:

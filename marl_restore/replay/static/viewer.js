@@ -125,9 +125,10 @@
 
   // ------------------------------------------------------------------ formatting
   const fmtH = (us) => (us / US).toFixed(2) + " h";
+  /** "+1 d 06:24": days, hours and minutes since the start of the episode. */
   function fmtClock(us) {
     const h = us / US, d = Math.floor(h / 24), m = Math.floor((h - 24 * d) * 60 + 1e-9);
-    return "day " + d + ", " + String(Math.floor(m / 60)).padStart(2, "0") + ":" + String(m % 60).padStart(2, "0");
+    return "+" + d + " d " + String(Math.floor(m / 60)).padStart(2, "0") + ":" + String(m % 60).padStart(2, "0");
   }
   const str = (p, i) => (i === undefined || i === null || i < 0 ? "" : p.S[i]);
 
@@ -634,7 +635,7 @@
   $("prev-decision").addEventListener("click", () => stepDecision(-1));
   $("speed").addEventListener("change", (ev) => { speed = Number(ev.target.value); });
   document.addEventListener("keydown", (ev) => {
-    if (ev.target === timeInput) return;
+    if (ev.target === timeInput || ev.target.tagName === "SELECT") return;
     if (ev.key === " ") { ev.preventDefault(); setPlaying(!playing); }
     else if (ev.key === "ArrowRight") { ev.preventDefault(); stepDecision(1); }
     else if (ev.key === "ArrowLeft") { ev.preventDefault(); stepDecision(-1); }
