@@ -71,6 +71,16 @@ def _missing(value) -> bool:
     return value is None or (isinstance(value, float) and math.isnan(value))
 
 
+def _col(frame, name: str) -> list:
+    """A column as a list (``None`` for every row when the file has no such field)."""
+    return frame[name].tolist() if name in frame.columns else [None] * len(frame)
+
+
+def _crew_index(crew) -> int:
+    """``"crew_3"`` (decisions) or ``3`` (events) -> 3."""
+    return int(str(crew).rsplit("_", 1)[-1])
+
+
 def check_replay(rep: Replay) -> None:
     """Raise :class:`ReplayFormatError` naming the first field the viewer needs and the file lacks."""
     where = str(rep.path)
@@ -137,9 +147,8 @@ def energized_buses(rep: Replay, feeder) -> tuple[np.ndarray, np.ndarray, np.nda
     times, rows, served = [], [], []
     cache = None
     ev = rep.events
-    cols = {c: ev[c].tolist() if c in ev.columns else [None] * len(ev)
-            for c in ("event", "t_h", "component", "switch", "operated", "closed")}
-    for kind, t, c, sw, op, cl in zip(*cols.values()):
+    cols = [_col(ev, c) for c in ("event", "t_h", "component", "switch", "operated", "closed")]
+    for kind, t, c, sw, op, cl in zip(*cols):
         if kind == "repair_end":
             damaged[int(c)] = False
             cache = None
@@ -199,20 +208,19 @@ def crew_keyframes(rep: Replay, feeder) -> list[list[tuple[int, int, int]]]:
             return comps.xy_km[sw_comp[target]]
         return depots[target]
 
-    ev = rep.events
-    trips = ev[ev["event"] == "trip"] if len(ev) else ev
-    dec = rep.decisions
+    ev, dec = rep.events, rep.decisions
+    trips = ev[ev["event"] == "trip"]
     if len(trips):
         started = {(int(c), float(t)) for c, t in zip(trips["crew"], trips["t_h"])}
-        stops = [(float(t), int(c)) for kind, t, c, r in zip(ev["event"], ev["t_h"], ev.get("crew", ev["t_h"]),
-                                                               ev.get("reachable", ev["t_h"]))
-                 if kind == "reroute" and not _missing(r) and not bool(r)]
-        stops += [(float(t), int(str(c).rsplit("_", 1)[-1])) for t, c, kind in zip(dec["t_h"], dec["crew"], dec["kind"])
-                  if kind in ("repair", "switch", "return") and (int(str(c).rsplit("_", 1)[-1]), float(t)) not in started]
+        # a crew stops where it is: a re-route found no road, or a dispatch found none (no trip event)
+        stops = [(float(t), int(c)) for kind, t, c, ok in zip(ev["event"], ev["t_h"], _col(ev, "crew"),
+                                                                _col(ev, "reachable"))
+                 if kind == "reroute" and not _missing(ok) and not bool(ok)]
+        stops += [(float(t), _crew_index(c)) for t, c, kind in zip(dec["t_h"], dec["crew"], dec["kind"])
+                  if kind in ("repair", "switch", "return") and (_crew_index(c), float(t)) not in started]
         items = [(float(t), 1, int(c), (task, int(tg), list(nodes), float(pre), float(post), float(te)))
-                 for t, c, task, tg, nodes, pre, post, te in zip(trips["t_h"], trips["crew"], trips["task"],
-                                                                  trips["target"], trips["nodes"], trips["pre_km"],
-                                                                  trips["post_km"], trips["t_end_h"])]
+                 for t, c, task, tg, nodes, pre, post, te in zip(*(trips[f] for f in (
+                     "t_h", "crew", "task", "target", "nodes", "pre_km", "post_km", "t_end_h")))]
         items += [(t, 0, k, None) for t, k in stops]  # a stop before a new trip at the same time
         for t, _, k, trip in sorted(items, key=lambda r: (r[0], r[1])):
             cut(k, t)
@@ -221,17 +229,16 @@ def crew_keyframes(rep: Replay, feeder) -> list[list[tuple[int, int, int]]]:
             task, tg, nodes, pre, post, t_end = trip
             cum = np.r_[0.0, np.cumsum([eff[edge_of[(nodes[i], nodes[i + 1])]] for i in range(len(nodes) - 1)])]
             total = pre + float(cum[-1]) + post
-            for n, s in zip(nodes, cum):
+            for n, s in zip(nodes, cum):  # time at each node: its share of the trip's effective km
                 frac = (pre + float(s)) / total if total > 0 else 1.0
                 frames[k].append([t + frac * (t_end - t), *roads.xy_km[n]])
             frames[k].append([t_end, *target_xy(task, tg)])
     elif len(dec):
-        for t, c, kind, x, y, eta, loc in zip(dec["t_h"], dec["crew"], dec["kind"], dec.get("x_km", dec["t_h"]),
-                                              dec.get("y_km", dec["t_h"]), dec.get("eta_h", dec["t_h"]),
-                                              dec.get("location_km", dec["t_h"])):
-            k = int(str(c).rsplit("_", 1)[-1])
-            if kind not in ("repair", "switch") or _missing(eta) or not isinstance(loc, list):
+        for t, c, kind, x, y, eta, loc in zip(dec["t_h"], dec["crew"], dec["kind"], _col(dec, "x_km"),
+                                              _col(dec, "y_km"), _col(dec, "eta_h"), _col(dec, "location_km")):
+            if kind not in ("repair", "switch") or _missing(eta) or _missing(x) or not isinstance(loc, list):
                 continue
+            k = _crew_index(c)
             cut(k, float(t))
             frames[k][-1][1:] = [float(x), float(y)]
             frames[k].append([float(eta), float(loc[0]), float(loc[1])])
@@ -278,12 +285,12 @@ def replay_data(rep: Replay, feeder) -> dict:
             prev = row
     ev = rep.events
     roads = [[_us(t), int(s), int(kind == "road_closed")]
-             for kind, t, s in zip(ev["event"], ev["t_h"], ev["segment"] if "segment" in ev.columns else ev["t_h"])
+             for kind, t, s in zip(ev["event"], ev["t_h"], _col(ev, "segment"))
              if kind in ("road_closed", "road_reopened")]
     sw_index = {n: s for s, n in enumerate(feeder.topology.switch_names)}
     switches = [[_us(t), sw_index[s], int(bool(c))]
-                for kind, t, s, op, c in zip(ev["event"], ev["t_h"], *(ev[c] if c in ev.columns else ev["t_h"]
-                                                                        for c in ("switch", "operated", "closed")))
+                for kind, t, s, op, c in zip(ev["event"], ev["t_h"], _col(ev, "switch"), _col(ev, "operated"),
+                                             _col(ev, "closed"))
                 if kind == "switch_end" and bool(op)]
     damage = [[c, -1 if math.isinf(tk) else _us(tk), -1 if math.isinf(tr) else _us(tr)]
               for c, (tk, tr) in sorted(rep.damage_times().items())]
@@ -296,9 +303,9 @@ def replay_data(rep: Replay, feeder) -> dict:
                       "kt": _delta(f[0] for f in frames), "kx": _delta(f[1] for f in frames),
                       "ky": _delta(f[2] for f in frames)})
     d = rep.decisions
-    col = lambda name: d[name].tolist() if name in d.columns else [None] * len(d)  # noqa: E731
+    col = lambda name: _col(d, name)  # noqa: E731
     dec = {"t": _delta(_us(t) for t in col("t_h")),
-           "crew": [int(str(c).rsplit("_", 1)[-1]) for c in col("crew")],
+           "crew": [_crew_index(c) for c in col("crew")],
            "st": [strings(s) for s in col("status")], "nf": [int(v) for v in col("n_feasible")],
            "a": [int(v) for v in col("action")], "m": [strings(s) for s in col("meaning")],
            "g": [strings(s) for s in col("greedy_meaning")],
