@@ -306,6 +306,7 @@
       }
       p.crewXY.push([X(x), Y(y)]);
     });
+    fanOut(p.crewXY);
     ctx.font = "bold 9px system-ui, sans-serif"; ctx.textAlign = "center";
     p.crews.forEach((c, k) => {
       const [x, y] = p.crewXY[k];
@@ -315,6 +316,23 @@
       ctx.fillStyle = "#fff"; ctx.fillText(String(k), x, y + 0.5);
     });
     ctx.textAlign = "start";
+  }
+  /** Spread markers that sit on one spot (a depot, a shared job) around it, so each stays visible. */
+  function fanOut(xy) {
+    const groups = new Map();
+    xy.forEach(([x, y], k) => {
+      const key = Math.round(x / 5) + ":" + Math.round(y / 5);
+      if (!groups.has(key)) groups.set(key, []);
+      groups.get(key).push(k);
+    });
+    for (const members of groups.values()) {
+      if (members.length < 2) continue;
+      const r = 6 + 1.5 * members.length;
+      members.forEach((k, j) => {
+        const a = (2 * Math.PI * j) / members.length - Math.PI / 2;
+        xy[k] = [xy[k][0] + r * Math.cos(a), xy[k][1] + r * Math.sin(a)];
+      });
+    }
   }
   function canvasXY(cv, ev) { const r = cv.getBoundingClientRect(); return [ev.clientX - r.left, ev.clientY - r.top]; }
   function nearestCrew(p, mx, my, radius) {
