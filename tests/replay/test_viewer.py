@@ -243,3 +243,10 @@ def test_eval_html_writes_a_viewer_beside_each_replay(tmp_path):
     assert len(replays) == 2 and all(p.with_suffix(".html").is_file() for p in replays)
     r = runner.invoke(app, ["eval", "--html", "--scenarios", "1"])
     assert r.exit_code == 2 and "--record-dir" in r.output
+
+
+def test_view_is_listed_and_documented():
+    r = runner.invoke(app, ["--help"])
+    assert r.exit_code == 0 and "view" in r.output
+    r = runner.invoke(app, ["view", "--help"])
+    assert r.exit_code == 0 and "--out" in r.output and "compare" in r.output
