@@ -27,7 +27,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from marl_restore.envs import EnvConfig, env as make_env
-from marl_restore.eval import make_policy
+from marl_restore.policies import make_policy
 from marl_restore.replay import load_replay, record_episode
 from marl_restore.replay.viewer import build_viewer, write_viewer
 from marl_restore.sim import SimConfig
@@ -40,8 +40,8 @@ console = Console(width=120)
 
 
 def record(method: str, args, out: Path) -> Path:
-    cfg = EnvConfig(feeder="ieee123", n_crews=12, family=args.family, split="test",
-                    sim=SimConfig(horizon_h=args.horizon_h))
+    cfg = EnvConfig(feeder="ieee123", family=args.family, split="test",
+                    sim=SimConfig(n_crews=12, horizon_h=args.horizon_h))
     e = make_env(config=cfg)
     with Progress(TextColumn(f"[bold]recording {method}[/]"), BarColumn(), TextColumn("{task.completed:.0f} / "
                   "{task.total:.0f} h"), TimeElapsedColumn(), console=console, transient=True) as prog:

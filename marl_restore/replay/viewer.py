@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .._atomic import atomic_open
+from ..grid import FeederFormatError, load_feeder
 from .format import ReplayFormatError
 from .inspect import STATUS_COLORS, Replay, load_replay
 from .viewer_data import STATUSES, US_PER_H, check_replay, feeder_geometry, replay_data
@@ -59,8 +60,6 @@ def _pane(rep: Replay, feeder) -> dict:
 
 
 def _feeder_of(rep: Replay, feeder: str | None):
-    from ..grid import FeederFormatError, load_feeder
-
     cfg = rep.header.get("config")
     names = [feeder] if feeder else [n for n in ((cfg or {}).get("feeder") if isinstance(cfg, dict) else None,
                                                  rep.header.get("feeder")) if n]
@@ -95,7 +94,7 @@ def _static(name: str) -> str:
 
 
 def _status_colors() -> dict[str, str]:
-    from matplotlib.colors import to_hex
+    from matplotlib.colors import to_hex  # lazy: matplotlib is slow to import
 
     return {s: to_hex(STATUS_COLORS[s]) for s in STATUSES}
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from marl_restore.envs import env as make_env
-from marl_restore.eval import make_policy
+from marl_restore.policies import make_policy
 from marl_restore.replay import record_episode
 
 #: ieee123 with 4 crews, a combined storm: switching, closed roads and tickets in about 170 decisions
@@ -19,8 +19,8 @@ class ExplainedGreedy:
     def __init__(self):
         self.greedy = make_policy("greedy-value")
 
-    def reset(self, info):
-        self.greedy.reset(info)
+    def reset(self, info, seed=None):
+        self.greedy.reset(info, seed=seed)
 
     def act(self, obs, agent):
         return self.greedy.act(obs, agent)

@@ -2,6 +2,7 @@
 
 import gzip
 import json
+import os
 import re
 import subprocess
 import sys
@@ -12,7 +13,7 @@ from typer.testing import CliRunner
 
 from marl_restore.cli import app
 from marl_restore.envs import env as make_env
-from marl_restore.eval import make_policy, run_episode
+from marl_restore.policies import make_policy, run_episode
 from marl_restore.grid import load_feeder
 from marl_restore.replay import load_replay
 from marl_restore.replay.recorder import RecordingEnv
@@ -215,7 +216,7 @@ def test_view_error_from_the_real_command_line(tmp_path):
     bad = tmp_path / "bad.jsonl"
     bad.write_bytes(b"\x1f\x8b\x08\x00garbage")
     p = subprocess.run([sys.executable, "-m", "marl_restore.cli", "view", str(bad)], capture_output=True, text=True,
-                       env={"COLUMNS": "200", "PATH": "/usr/bin:/bin"})
+                       env={**os.environ, "COLUMNS": "200"})
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and "gzip" in lines[0], p.stderr
