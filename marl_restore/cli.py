@@ -289,12 +289,16 @@ def eval_cmd(
     checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for the mappo method (default: the shipped one)"),
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads per worker (learned policies)"),
     resume: bool = typer.Option(False, help="skip the episodes an interrupted run with the same settings finished"),
+    html: bool = typer.Option(False, "--html", help="with --record-dir: also write an HTML viewer beside each replay"),
 ) -> None:
     """Run every method on exactly the same scenarios and report Table II-style statistics."""
     from .eval import EvalConfig, evaluate, save_results
     from .eval.report import format_frame, format_table
     from .eval.stats import format_paired, iqm_table, paired_comparison, per_family_table, summary_table
 
+    if html and record_dir is None:
+        fail("--html writes a viewer beside each replay: give --record-dir too")
+    started = time.time()
     names = tuple(m.strip() for m in methods.split(",") if m.strip())
     _writable_dir(out, "--out")
     if record_dir is not None:
@@ -331,6 +335,24 @@ def eval_cmd(
     if len(cfg.methods) > 1:
         console.print(format_frame(format_paired(paired_comparison(df, "ens_mwh")), title="Paired ENS comparison")[0])
     console.print(f"wall time {wall:.1f} s; results in {paths['results'].parent}")
+    if html:
+        _write_viewers(record_dir, since=started - 1.0)
+
+
+def _write_viewers(record_dir: Path, since: float) -> None:
+    """An HTML viewer beside each replay in ``record_dir`` written since ``since`` (this run's)."""
+    from rich.progress import track  # lazy: rich.progress: keeps --help fast
+
+    from .replay import ReplayFormatError
+    from .replay.viewer import ViewerError, write_viewer
+
+    fresh = [p for p in sorted(record_dir.glob("*.jsonl")) if p.stat().st_mtime >= since]
+    try:
+        for p in track(fresh, description="viewers", console=err_console, transient=True):
+            write_viewer([p])
+    except (ReplayFormatError, ViewerError) as exc:
+        fail(str(exc))
+    console.print(f"{len(fresh)} HTML viewers written beside the replays in {record_dir}")
 
 
 @app.command()
@@ -401,6 +423,23 @@ def _show_replay(rep, agent, at, plot, limit) -> None:
         console.print("  crews: " + ", ".join(f"{c} {s}" for c, s in st["crews"].items()))
     if plot is not None:
         console.print(f"  Gantt chart written to {rep.plot(plot)}")
+
+
+@app.command()
+def view(
+    files: list[Path] = typer.Argument(..., help="a recorded episode (.jsonl), or two of one scenario to compare"),
+    out: Optional[Path] = typer.Option(None, help="HTML file to write (default: beside the first replay, .html)"),
+    feeder: Optional[str] = typer.Option(None, help="feeder folder, when the replay's feeder is not built in"),
+) -> None:
+    """Write a self-contained HTML viewer of an episode (map, crews, served load, Gantt, decisions)."""
+    from .replay import ReplayFormatError
+    from .replay.viewer import ViewerError, write_viewer
+
+    try:
+        path = write_viewer(files, out, feeder=feeder)
+    except (ReplayFormatError, ViewerError, FileNotFoundError) as exc:
+        fail(str(exc))
+    console.print(f"viewer written to {path} ({path.stat().st_size / 1e6:.2f} MB); open it in a browser")
 
 
 def main() -> None:  # console-script entry point

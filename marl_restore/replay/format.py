@@ -56,11 +56,7 @@ def read_episode(path: str | Path) -> tuple[dict, list[dict], dict]:
     with path.open("rb") as fh:
         if fh.read(2) == b"\x1f\x8b":
             raise ReplayFormatError(f"{path}, line 1: the file is gzip-compressed; decompress it first (gunzip)")
-    header, records, summary = None, [], None
-    try:
-        header, records, summary, n = _read_lines(path)
-    except UnicodeDecodeError as exc:
-        raise ReplayFormatError(f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    header, records, summary, n = _read_lines(path)
     if header is None:
         raise ReplayFormatError(f"{path}, line 1: empty file")
     if summary is None:
@@ -111,8 +107,13 @@ def _check_types(path: Path, records: list[dict], summary: dict) -> None:
 
 def _read_lines(path: Path) -> tuple[dict | None, list[dict], dict | None, int]:
     header, records, summary, n = None, [], None, 0
-    with path.open(encoding="utf-8") as fh:
-        for n, line in enumerate(fh, start=1):
+    with path.open("rb") as fh:
+        for n, raw in enumerate(fh, start=1):
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise ReplayFormatError(f"{path}, line {n}: not UTF-8 text (byte {raw[exc.start]:#04x} at column "
+                                        f"{exc.start + 1})") from None
             if not line.strip():
                 continue
             if summary is not None:
