@@ -1,0 +1,247 @@
+"""sim.network: NetworkState on hand-built feeders (true vs known damage, values, switching rules).
+
+``tiny`` (tests/sim/tiny.py): S -L1(breaker)- B1 -L2(fuse)- B2 -L3(fuse)- B3, loads 100/200/300 kW.
+
+``loop5`` (below)::
+
+    S -L1(breaker)- A -SW1- B -L2 (2 poles)- C
+    S -L3(recloser)- D -TIE(open)- C
+
+Sections: {S}, {A}, {B, C}, {D}. Loads: A 100, B 150 (critical), C 250, D 50 kW.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from marl_restore.grid import load_feeder
+from marl_restore.grid.powerflow import PowerFlowLimits
+from marl_restore.sim.network import NetworkState, limits_ok
+
+from .tiny import POLE_L1, POLE_L2, POLE_L3, XF_B1, XF_B2, XF_B3
+
+LOOP5 = {
+    "buses.csv": "bus,x,y,base_kv_ll,n_phases,is_source\nS,0,0,4.16,3,true\nA,1,0,4.16,3,false\n"
+                 "B,2,0,4.16,3,false\nC,2,1,4.16,3,false\nD,0,1,4.16,3,false\n",
+    "lines.csv": "name,from_bus,to_bus,phases,length,length_unit,linecode,is_switch,normally_open,"
+                 "r1_ohm_per_length_unit,x1_ohm_per_length_unit\n"
+                 "L1,S,A,3,0.075,km,,false,false,0.3,0.4\nSW1,A,B,3,0,none,,true,false,,\n"
+                 "L2,B,C,3,0.15,km,,false,false,0.3,0.4\nL3,S,D,3,0.075,km,,false,false,0.3,0.4\n"
+                 "TIE,D,C,3,0,none,,true,true,,\n",
+    "branches.csv": "element,element_type,from_bus,to_bus,phases,normally_open\n"
+                    "Line.L1,line,S,A,3,false\nLine.SW1,switch,A,B,3,false\nLine.L2,line,B,C,3,false\n"
+                    "Line.L3,line,S,D,3,false\nLine.TIE,switch,D,C,3,true\n",
+    "loads.csv": "name,bus,kw,kvar\nLA,A,100,10\nLB,B,150,15\nLC,C,250,25\nLD,D,50,5\n",
+    "critical_loads.csv": "load,facility\nLB,clinic\n",
+    "protection.csv": "device,branch,kind\nBRK,L1,breaker\nR3,L3,recloser\n",
+    "depots.csv": "name,x_km,y_km\nD1,0,0\n",
+}
+SW1, TIE = 0, 1
+LOOSE = PowerFlowLimits()
+
+
+@pytest.fixture(scope="module")
+def loop5(tmp_path_factory):
+    d = tmp_path_factory.mktemp("loop5")
+    for name, text in LOOP5.items():
+        (d / name).write_text(text)
+    return load_feeder(d)
+
+
+def _c(feeder, name):
+    return feeder.components.names.index(name)
+
+
+def _net(feeder, damaged=(), known=None, limits=LOOSE):
+    n = feeder.components.n
+    dmg = np.zeros(n, bool)
+    dmg[[_c(feeder, c) if isinstance(c, str) else c for c in damaged]] = True
+    kn = dmg.copy() if known is None else np.zeros(n, bool)
+    if known is not None:
+        kn[[_c(feeder, c) if isinstance(c, str) else c for c in known]] = True
+    net = NetworkState(feeder, limits)
+    net.reset(dmg, kn)
+    return net
+
+
+def _served(feeder, net):
+    return {ld.name for ld, s in zip(feeder.loads, net.state()[1]) if s}
+
+
+def test_loop5_layout(loop5):
+    assert loop5.components.names == ("pole:L1:1", "pole:L2:1", "pole:L2:2", "pole:L3:1", "xfmr:A", "xfmr:B",
+                                      "xfmr:C", "xfmr:D", "switch:SW1", "switch:TIE")
+    t = loop5.topology
+    assert t.switch_names == ("SW1", "TIE") and t.n_sections == 4
+    assert t.bus_section[loop5.bus_index["B"]] == t.bus_section[loop5.bus_index["C"]]
+
+
+# ------------------------------------------------------------------------------------ true vs known damage
+def test_physics_uses_the_true_damage(tiny):
+    net = _net(tiny, damaged=[POLE_L2], known=[])  # an unreported fault still trips fuse F2
+    bus_on, served = net.state()
+    assert bus_on.tolist() == [True, True, False, False] and served.tolist() == [True, False, False]
+    assert net.served_kw == 100.0 and net.total_kw == 600.0
+    assert not net.known.any()
+    assert net.marginal_value_kw().tolist() == [0.0] * 6  # nobody knows of anything to repair
+    iso = net.component_isolated()
+    assert iso.tolist() == [False, True, True, True, True, True]  # L2's pole sits in the zone its fuse cut
+    assert net.section_energized(tiny.topology.bus_section).tolist() == [True, True, False, False]
+
+
+def test_known_is_a_subset_of_the_damage(tiny):
+    net = _net(tiny, damaged=[POLE_L3], known=[POLE_L3, XF_B1])
+    assert net.known.tolist() == [False, False, True, False, False, False]
+    v0 = net.version
+    net.confirm(XF_B2)          # not damaged: nothing to confirm
+    assert net.version == v0 and not net.known[XF_B2]
+    net.confirm(POLE_L3)        # already known
+    assert net.version == v0
+    net.repair(POLE_L3)
+    assert not net.damaged.any() and not net.known.any() and net.version == v0 + 1
+    assert net.served_kw == 600.0
+
+
+# ------------------------------------------------------------------------------------ marginal value, blocked kW
+def test_marginal_value_by_hand_on_tiny(tiny):
+    # pole L2 and the B3 transformer: fixing the pole brings back B2 (LD2, 200 kW) but not LD3
+    # (its transformer); the transformer alone restores nothing while B3 is dark
+    net = _net(tiny, damaged=[POLE_L2, XF_B3])
+    assert net.marginal_value_kw().tolist() == [0.0, 200.0, 0.0, 0.0, 0.0, 0.0]
+    # poles L2 and L3 (different fuse zones): only the upstream one restores load alone
+    net = _net(tiny, damaged=[POLE_L2, POLE_L3])
+    assert net.marginal_value_kw().tolist() == [0.0, 200.0, 0.0, 0.0, 0.0, 0.0]
+    # the L1 pole trips the breaker: its repair alone restores everything downstream
+    net = _net(tiny, damaged=[POLE_L1])
+    assert net.marginal_value_kw().tolist() == [600.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # a service transformer on a live bus is worth its bus's load
+    net = _net(tiny, damaged=[XF_B1, XF_B3])
+    assert net.marginal_value_kw().tolist() == [0.0, 0.0, 0.0, 100.0, 0.0, 300.0]
+
+
+def test_marginal_value_uses_only_known_damage(tiny):
+    # truly B3 is dark (pole L2 down, unreported), but as far as anyone knows B3 is live: the
+    # transformer looks worth its 300 kW
+    net = _net(tiny, damaged=[POLE_L2, XF_B3], known=[XF_B3])
+    assert net.marginal_value_kw()[XF_B3] == 300.0
+    assert net.served_kw == 100.0
+    net.confirm(POLE_L2)
+    assert net.marginal_value_kw()[XF_B3] == 0.0 and net.marginal_value_kw()[POLE_L2] == 200.0
+
+
+def test_two_known_faults_in_one_section_are_worth_nothing_alone(loop5):
+    net = _net(loop5, damaged=["pole:L2:1", "pole:L2:2"])
+    v = net.marginal_value_kw()
+    assert v[_c(loop5, "pole:L2:1")] == 0.0 and v[_c(loop5, "pole:L2:2")] == 0.0
+    net.repair(_c(loop5, "pole:L2:1"))
+    # now the other is the sole fault of {B, C}: its repair re-closes the breaker zone (A, B, C)
+    assert net.marginal_value_kw()[_c(loop5, "pole:L2:2")] == 500.0
+
+
+def test_blocked_kw_is_the_section_or_bus_load(tiny, loop5):
+    assert _net(tiny).blocked_kw().tolist() == [100.0, 200.0, 300.0, 100.0, 200.0, 300.0]
+    b = dict(zip(loop5.components.names, _net(loop5).blocked_kw()))
+    assert b == {"pole:L1:1": 100.0, "pole:L2:1": 400.0, "pole:L2:2": 400.0, "pole:L3:1": 50.0, "xfmr:A": 100.0,
+                 "xfmr:B": 150.0, "xfmr:C": 250.0, "xfmr:D": 50.0, "switch:SW1": 400.0, "switch:TIE": 400.0}
+
+
+def test_values_are_cached_per_version(tiny):
+    net = _net(tiny, damaged=[POLE_L2, XF_B3])
+    a = net.marginal_value_kw()
+    assert net.marginal_value_kw() is a
+    net.repair(POLE_L2)
+    b = net.marginal_value_kw()
+    assert b is not a and b[XF_B3] == 300.0
+    net.start_work(XF_B3)  # a service transformer has no section: nothing changes
+    assert net.working.sum() == 0
+
+
+# ------------------------------------------------------------------------------------ switching rules
+def test_intact_switching(loop5):
+    net = _net(loop5)
+    assert _served(loop5, net) == {"LA", "LB", "LC", "LD"}
+    assert net.switch_toggle_feasible().tolist() == [True, False]   # opening SW1: yes; the tie: a loop
+    g = net.switch_gain_kw()
+    # opening SW1 drops B and C (400 kW, 150 critical); opening it then closing the tie gets them back: 0
+    assert g.tolist() == [[-400.0, -150.0, 0.0], [0.0, 0.0, 0.0]]
+
+
+def test_isolating_a_known_fault(loop5):
+    net = _net(loop5, damaged=["pole:L2:1"])
+    assert _served(loop5, net) == {"LD"}  # the fault below SW1 trips the breaker
+    assert net.switch_toggle_feasible().tolist() == [True, False]
+    g = net.switch_gain_kw()
+    # opening SW1 isolates {B, C}: A is back (100 kW); the tie may not close into the known fault
+    assert g[SW1].tolist() == [100.0, 0.0, 100.0] and g[TIE].tolist() == [0.0, 0.0, 0.0]
+    assert net.marginal_value_kw()[_c(loop5, "pole:L2:1")] == 500.0
+    net.set_switch(SW1, False)
+    assert _served(loop5, net) == {"LA", "LD"}
+    assert net.switch_toggle_feasible().tolist() == [False, False]  # SW1 back into the fault; the tie into it
+
+
+def test_back_feed_around_a_fault_upstream(loop5):
+    net = _net(loop5, damaged=["pole:L1:1"])
+    assert _served(loop5, net) == {"LD"}
+    g = net.switch_gain_kw()
+    # opening SW1 alone restores nothing; with the tie closed behind it B and C come back (400, 150 critical)
+    assert g[SW1].tolist() == [0.0, 0.0, 400.0]
+    net.set_switch(SW1, False)
+    # closing SW1 again reaches only the healthy {B, C} (the faulted {A} stays behind its tripped breaker):
+    # allowed, and worth nothing; closing the tie back-feeds B and C
+    assert net.switch_toggle_feasible().tolist() == [True, True]
+    assert net.switch_gain_kw().tolist() == [[0.0, 0.0, 0.0], [400.0, 150.0, 0.0]]  # no lookahead for a closing
+    net.set_switch(TIE, True)
+    assert _served(loop5, net) == {"LB", "LC", "LD"}
+    assert limits_ok(loop5, net.switch_closed, net.state()[1], net.state()[0], LOOSE)
+
+
+def test_a_crew_at_work_blocks_closing_into_its_section(loop5):
+    net = _net(loop5, damaged=["pole:L1:1"])
+    net.set_switch(SW1, False)
+    net.start_work(_c(loop5, "pole:L2:2"))  # someone is working in {B, C}
+    assert net.switch_toggle_feasible()[TIE] == False  # noqa: E712
+    assert net.switch_gain_kw()[TIE].tolist() == [0.0, 0.0, 0.0]
+    net.end_work(_c(loop5, "pole:L2:2"))
+    assert net.switch_toggle_feasible()[TIE] == True  # noqa: E712
+
+
+def test_an_unknown_fault_does_not_block_closing_but_trips_after(loop5):
+    net = _net(loop5, damaged=["pole:L1:1", "pole:L2:2"], known=["pole:L1:1"])
+    net.set_switch(SW1, False)
+    assert net.switch_toggle_feasible()[TIE]               # the operator sees no fault behind the tie
+    assert net.switch_gain_kw()[TIE, 0] == 400.0           # what it expects to gain
+    net.set_switch(TIE, True)
+    assert _served(loop5, net) == set()                     # closing into the hidden fault trips recloser R3
+
+
+def test_a_known_damaged_switch_cannot_be_operated(loop5):
+    net = _net(loop5, damaged=["switch:SW1"])
+    assert net.switch_toggle_feasible()[SW1] == False  # noqa: E712
+    assert net.switch_gain_kw()[SW1].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_closing_must_stay_within_the_limits(loop5):
+    tight = PowerFlowLimits(max_loading=1e-4)
+    net = _net(loop5, damaged=["pole:L1:1"], limits=tight)
+    net.set_switch(SW1, False)
+    assert net.switch_toggle_feasible().tolist() == [False, False]  # back-feeding B and C would overload
+    assert net.switch_gain_kw()[SW1].tolist() == [0.0, 0.0, 0.0]
+    net2 = _net(loop5, damaged=["pole:L1:1"], limits=tight)
+    assert net2.switch_gain_kw()[SW1].tolist() == [0.0, 0.0, 0.0]   # opening is allowed; its two-step isn't
+
+
+def test_limits_ok_with_only_the_source_energized(tiny):
+    on = np.array([True, False, False, False])
+    served = np.zeros(3, bool)
+    assert limits_ok(tiny, np.zeros(0, bool), served, on, PowerFlowLimits(source_v_pu=1.0))
+    assert not limits_ok(tiny, np.zeros(0, bool), served, on,
+                         PowerFlowLimits(v_min_pu=0.95, v_max_pu=1.07, source_v_pu=1.1))
+
+
+def test_reset_restores_the_normal_switch_states(loop5):
+    net = _net(loop5, damaged=["pole:L1:1"])
+    net.set_switch(SW1, False)
+    net.start_work(_c(loop5, "pole:L2:1"))
+    net.reset(np.zeros(loop5.components.n, bool), np.ones(loop5.components.n, bool))
+    assert net.switch_closed.tolist() == [True, False] and net.working.sum() == 0 and not net.known.any()
