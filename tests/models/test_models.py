@@ -92,7 +92,13 @@ def test_forward_shapes_tiny(conv):
     assert out.logits.shape == (1, N_ACT) and out.mask.shape == (1, N_ACT)
     assert out.mask[0].tolist() == tiny_obs()["action_mask"].astype(bool).tolist()
     assert out.lengths.tolist() == [N_ACT] and out.value.shape == (1,) and out.h.shape == (1, 24)
-    assert torch.isfinite(out.logits).all() and not torch.equal(out.h, h0[:1])
+    assert torch.isfinite(out.logits).all()
+    # the GRU steps on [embedding of the acting crew, global features] from the given state
+    with torch.no_grad():
+        emb = m.embed(d)
+        x = torch.cat([emb["crew"][d["crew"].self_index], d.global_x], -1)
+        torch.testing.assert_close(out.h, m.memory(x, h0[:1]))
+    assert not torch.equal(out.h, h0[:1])
     # gradients reach every parameter
     (out.logits.sum() + out.value.sum() + out.h.sum()).backward()
     assert all(p.grad is not None for p in m.parameters())
@@ -212,12 +218,22 @@ def test_graph_policy_plays_an_episode_prefix(net):
     e.reset(seed=1)  # a scenario with damage (some seeds terminate at once)
     pol = LearnedPolicy(net=net, greedy=False, seed=0)
     pol.reset(env_info(e))
+    acted = set()
     for _ in range(15):
         a = e.agent_selection
         if e.terminations[a] or e.truncations[a]:
             break
         obs = e.observe(a)
+        k = pol.index[a]
+        before = pol.h.clone()
+        with torch.no_grad():
+            expected = net(pol.builder.build(obs, k), before[k:k + 1]).h[0]
         act = pol.act(obs, a)
         assert obs["action_mask"][act] == 1
+        # only the acting crew's memory moves, by one GRU step from its own previous state
+        torch.testing.assert_close(pol.h[k], expected)
+        others = [j for j in range(len(pol.index)) if j != k]
+        assert torch.equal(pol.h[others], before[others])
+        acted.add(k)
         e.step(act)
-    assert pol.h.abs().sum() > 0
+    assert acted and all((torch.count_nonzero(pol.h[j]) > 0) == (j in acted) for j in range(len(pol.index)))

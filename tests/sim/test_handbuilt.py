@@ -19,6 +19,19 @@ def _road_km(feeder, a, b):
     return float(dijkstra(feeder.roads.adjacency(), directed=False, indices=int(a))[int(b)])
 
 
+def _road_real_km(feeder, a, b):
+    """Real (driven) km along the shortest effective path between two road nodes (locals count once)."""
+    r = feeder.roads
+    _, pred = dijkstra(r.adjacency(), directed=False, indices=int(a), return_predecessors=True)
+    seg = {frozenset((int(i), int(j))): k for k, (i, j) in enumerate(r.edges)}
+    km, node = 0.0, int(b)
+    while node != int(a):
+        prev = int(pred[node])
+        km += float(r.length_km[seg[frozenset((prev, node))]])
+        node = prev
+    return km
+
+
 def test_feeder_structure(tiny):
     assert tiny.components.names == ("pole:L1:1", "pole:L2:1", "pole:L3:1", "xfmr:B1", "xfmr:B2", "xfmr:B3")
     assert tiny.topology.n_sections == 4
@@ -63,7 +76,14 @@ def test_ens_and_t95_by_hand(tiny, cls):
     # critical loads: LD2 out for T1 h, LD3 for T2 h; the 95th percentile of two values with linear
     # interpolation is T1 + 0.95 (T2 - T1)
     assert sim.metrics.crit_t95_min == pytest.approx((T1 + 0.95 * (T2 - T1)) * 60.0, rel=1e-12)
-    assert sim.metrics.travel_km > 0 and sim.metrics.violations == 0
+    # travel: the real km of both legs (off-road legs plus the road paths, locals at their real length)
+    km1 = r.depot_leg_km[0] + _road_real_km(tiny, r.depot_node[0], r.component_node[POLE_L2]) \
+        + r.component_leg_km[POLE_L2]
+    km2 = r.component_leg_km[POLE_L2] + _road_real_km(tiny, r.component_node[POLE_L2], r.component_node[XF_B3]) \
+        + r.component_leg_km[XF_B3]
+    assert sim.metrics.travel_km == pytest.approx(km1 + km2, rel=1e-12)
+    assert km1 + km2 < (d1 + d2) - 1e-6  # the locals make the effective distance longer than the driven one
+    assert sim.metrics.violations == 0
     assert sim.metrics.summary()["repairs"] == 2
 
 

@@ -71,8 +71,11 @@ def test_diversion_releases_claim_and_credits_km(tiny):
     assert sim.comp_claim[POLE_L3] == -1 and sim.comp_claim[XF_B1] == 0
     assert sim.metrics.travel_km == pytest.approx(driven)
     assert sim.metrics.crew_travel_km[0] == pytest.approx(driven)
+    new_trip = sim.trips[0]
     acc = sim.advance()
-    assert acc.travel_km > 0  # the rest of the diverted drive accrues on arrival
+    # the accrual since the last decision point: the km driven before the diversion, then the new trip on arrival
+    assert acc.travel_km == pytest.approx(driven + new_trip.total_real_km, rel=1e-12)
+    assert sim.metrics.travel_km == pytest.approx(acc.travel_km, rel=1e-12)
     assert sim.metrics.repairs[0][1] == XF_B1
     # the pole can be taken again
     assert sim.mask(0)[POLE_L3]
@@ -139,13 +142,17 @@ def test_road_closure_cutting_off_the_target_makes_the_crew_idle(tiny):
     sim = CheckedSimulator(tiny, SimConfig(n_crews=1, break_h=0.0))
     sim.reset(sc)
     sim.apply(0, POLE_L3)
+    trip = sim.trips[0]
     sim.advance()
     assert sim.metrics.reroutes == 1
     assert any(e["event"] == "reroute" and not e["reachable"] for e in sim.log)
     assert sim.t == pytest.approx(0.01) and sim.due_crews() == [0]
     assert sim.status[0] == CrewStatus.IDLE and sim.comp_claim[POLE_L3] == -1
     assert not sim.mask(0)[POLE_L3]  # unreachable now
-    assert sim.metrics.travel_km > 0
+    # credited: what it drove in 0.01 h, plus at most the rest of the segment it was on (it stops at the next node)
+    node, rem_km, driven_km, _ = trip.position(0.01)
+    assert 0 < driven_km <= 40.0 * 0.01 + 1e-9 and int(sim.node[0]) == node
+    assert driven_km - 1e-12 <= sim.metrics.travel_km <= driven_km + rem_km + 1e-12
 
 
 def test_switching_isolates_fault_and_tie_rules(ieee123):

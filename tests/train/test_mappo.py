@@ -107,7 +107,11 @@ def test_mappo_policy_explain_and_act(toy_feeder, tmp_path, monkeypatch):
     assert len(calls) == 1  # act reused the explained forward pass
     assert a == int(np.argmax(ex["probs"])) and obs["action_mask"][a]
     k = int(e.agent_selection.rsplit("_", 1)[1])
-    assert pol.h[k].abs().sum() > 0
+    # the acting crew's GRU state is the net's new state from zeros; the other crew's stays zero
+    with torch.no_grad():
+        h_new = pol.net(pol.builder.build(obs, k), pol.net.initial_state(1)).h[0]
+    torch.testing.assert_close(pol.h[k], h_new)
+    assert torch.count_nonzero(pol.h[k]) > 0 and torch.count_nonzero(pol.h[1 - k]) == 0
     pol.reset(env_info(e))
     assert torch.count_nonzero(pol.h) == 0
 
