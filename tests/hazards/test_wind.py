@@ -14,8 +14,21 @@ from marl_restore.hazards.wind import (
 )
 
 
-def test_gust_factor():
+def test_gust_factor_turns_the_peak_sustained_wind_into_the_scenario_gust():
+    """A scenario's gust is 1.3 (NOAA HRD: 3-s gust over 1-min sustained) x land factor x peak sustained wind."""
+    from marl_restore.grid import load_feeder
+    from marl_restore.hazards import sample_scenario
+    from marl_restore.hazards.scenario import WIND_TIMES_H
+
     assert GUST_FACTOR == 1.3
+    f = load_feeder("ieee13")
+    for family, seed in (("hurricane", 3), ("shifted", 4)):
+        s = sample_scenario(f, family, seed)
+        hz = s.hazard
+        v = peak_site_wind_mps(f.components.xy_km, hz.track, hz.dp_hpa, hz.rm_km, hz.b, WIND_TIMES_H)
+        assert v.max() > 20.0  # a real storm over the feeder
+        np.testing.assert_allclose(s.gust_mps, 1.3 * hz.land_factor * v, rtol=1e-12)
+        np.testing.assert_allclose(hz.peak_gust_mps(f.components.xy_km), s.gust_mps, rtol=1e-12)
 
 
 def test_holland_hand_value():
