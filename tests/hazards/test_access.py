@@ -11,8 +11,18 @@ from marl_restore.hazards.access import (
 )
 
 
-def test_constants():
+def test_wind_medians_per_road_class():
+    """Each class closes with probability 1/2 at its own median gust; tree-lined locals close first."""
+    from marl_restore.grid.roads import ROAD_CLASSES
+
     assert ROAD_WIND_V50_MPS == {"arterial": 55.0, "local": 40.0}
+    assert tuple(ROAD_WIND_V50_MPS) == ROAD_CLASSES  # road_class index k is the k-th key
+    for k, name in enumerate(ROAD_CLASSES):
+        v50 = ROAD_WIND_V50_MPS[name]
+        q = road_closure_probability(np.array([0.9 * v50, v50, 1.1 * v50]), np.zeros(3), np.full(3, k))
+        assert q[1] == pytest.approx(0.5) and q[0] < 0.5 < q[2]
+    q = road_closure_probability(np.full(2, 47.0), np.zeros(2), np.array([0, 1]))
+    assert q[1] > 0.5 > q[0]
 
 
 def test_closure_probability_hand_values():
