@@ -10,6 +10,9 @@ import pytest
 
 from marl_restore.grid import CLASS_NAMES, CLASS_TABLE, load_feeder
 from marl_restore.grid.components import CLASS_INDEX, build_components
+from marl_restore.grid.loader import UNDERGROUND_NF_PER_MI
+
+MI_KM = 1.609344
 
 # S (69 kV) -XF- H -L1 (200 m)- A -L2 (10 m)- B -SW- C ;  A -UG (300 m cable)- U ;  H -XP- P (0.48 kV)
 FILES = {
@@ -77,6 +80,26 @@ def test_pole_count_follows_length_over_spacing(tmp_path):
                                                             "pole:L2:1"]
     names = _feeder(tmp_path / "c", pole_spacing_m=8).components.names   # 200/8 = 25, 10/8 = 1.25 -> 1
     assert sum(n.startswith("pole:L1:") for n in names) == 25 and sum(n.startswith("pole:L2:") for n in names) == 1
+
+
+@pytest.mark.parametrize("c_nf_per_km,cable", [(UNDERGROUND_NF_PER_MI / MI_KM, False),
+                                                (UNDERGROUND_NF_PER_MI / MI_KM * 1.01, True), (9.0, False)])
+def test_underground_detection_threshold(tmp_path, c_nf_per_km, cable):
+    """A line is a cable above 100 nF/mi of shunt capacitance: one ``ug`` section, no poles, pad transformer."""
+    files = dict(FILES)
+    files["linecodes.csv"] = FILES["linecodes.csv"].replace("200|0 200|0 0 200", "|".join(
+        [f"{c_nf_per_km!r}", f"0 {c_nf_per_km!r}", f"0 0 {c_nf_per_km!r}"]))
+    d = tmp_path / "ug"
+    d.mkdir()
+    for name, text in files.items():
+        (d / name).write_text(text)
+    f = load_feeder(d)
+    names = f.components.names
+    assert f.branches[f.branch_index["UG"]].underground is cable
+    assert ("ug:UG" in names) is cable
+    assert sum(n.startswith("pole:UG:") for n in names) == (0 if cable else 4)  # 300 m / 75 m
+    cls = CLASS_NAMES[f.components.cls[names.index("xfmr:U")]]
+    assert cls == ("transformer_pad" if cable else "transformer_pole")
 
 
 def test_poles_are_spread_evenly_along_their_line(tmp_path):
