@@ -225,23 +225,23 @@ def test_backfed_line_reports_flow_in_the_direction_of_supply(tie):
 
 
 # ------------------------------------------------------------------------------------ regulator
-def test_unloaded_regulator_output_is_tap_times_input(tmp_path):
+def _regulated(folder, tap):
     extra = {
         "transformers.csv": "name,is_regulator,bus1,bus2,kv1,kv2,kva1,pct_r1,pct_r2,xhl_pct\n"
                             "REG,true,A,R,2.4,2.4,2000,0.05,0.05,0.2\n",
-        "regulators.csv": "name,transformer,published_tap_pu\nREG,REG,1.05\n",
+        "regulators.csv": f"name,transformer,published_tap_pu\nREG,REG,{tap}\n",
     }
-    f = _feeder(tmp_path / "reg", ["S", "A", "R", "B"],
-                ["L1,S,A,3,1,km,,false,false,0.3,0.6", "L2,R,B,3,1,km,,false,false,0.3,0.6"],
-                ["Line.L1,line,S,A,3,false", "Transformer.REG,regulator,A,R,3,false", "Line.L2,line,R,B,3,false"],
-                ["LB,B,0,0"], extra=extra)
+    return _feeder(folder, ["S", "A", "R", "B"],
+                   ["L1,S,A,3,1,km,,false,false,0.3,0.6", "L2,R,B,3,1,km,,false,false,0.3,0.6"],
+                   ["Line.L1,line,S,A,3,false", "Transformer.REG,regulator,A,R,3,false", "Line.L2,line,R,B,3,false"],
+                   ["LB,B,0,0"], extra=extra)
+
+
+def test_unloaded_regulator_output_is_tap_times_input(tmp_path):
+    f = _regulated(tmp_path / "boost", 1.05)
     ac = run_ac(f, source_v_pu=0.98)
     v = dict(zip((b.name for b in f.buses), ac["v_pu"]))
     assert v["A"] == pytest.approx(0.98, abs=1e-9)
     assert v["R"] == pytest.approx(0.98 * 1.05, abs=1e-6) and v["B"] == pytest.approx(v["R"], abs=1e-9)
-    # buck: a tap below 1
-    g = _feeder(tmp_path / "reg2", ["S", "A", "R", "B"],
-                ["L1,S,A,3,1,km,,false,false,0.3,0.6", "L2,R,B,3,1,km,,false,false,0.3,0.6"],
-                ["Line.L1,line,S,A,3,false", "Transformer.REG,regulator,A,R,3,false", "Line.L2,line,R,B,3,false"],
-                ["LB,B,0,0"], extra=dict(extra, **{"regulators.csv": "name,transformer,published_tap_pu\nREG,REG,0.95\n"}))
+    g = _regulated(tmp_path / "buck", 0.95)  # a tap below 1 bucks
     assert run_ac(g)["v_pu"][g.bus_index["R"]] == pytest.approx(0.95, abs=1e-6)

@@ -138,7 +138,8 @@ def test_params_follow_the_class_of_each_component(tmp_path):
                       "repair_mean_h"}
     for i in range(c.n):
         k = c.class_of(i)
-        assert p["wind_v50_mps"][i] == k.wind_v50_mps and p["repair_mu"][i] == pytest.approx(math.log(k.repair_median_h))
+        assert p["wind_v50_mps"][i] == k.wind_v50_mps
+        assert p["repair_mu"][i] == pytest.approx(math.log(k.repair_median_h))
     assert np.isinf(p["wind_v50_mps"][c.names.index("ug:UG")])  # buried cable: wind immune
 
 

@@ -54,7 +54,8 @@ def test_segments_classes_and_lengths(f13):
                                np.where(r.road_class == 0, r.length_km, r.length_km / LOCAL_SPEED_FACTOR))
     np.testing.assert_allclose(r.midpoints_km, 0.5 * (r.xy_km[a] + r.xy_km[b]))
     # every arterial of the full grid survives; about removed_share of all segments are removed locals
-    full_arterial = sum(1 for j in range(ny) if j % 3 == 0) * (nx - 1) + sum(1 for i in range(nx) if i % 3 == 0) * (ny - 1)
+    rows, cols = sum(1 for j in range(ny) if j % 3 == 0), sum(1 for i in range(nx) if i % 3 == 0)
+    full_arterial = rows * (nx - 1) + cols * (ny - 1)
     full = nx * (ny - 1) + ny * (nx - 1)
     assert int((r.road_class == 0).sum()) == full_arterial
     removed = full - r.n_edges
