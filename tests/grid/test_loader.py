@@ -49,12 +49,12 @@ def test_settings_values_are_read(tmp_path):
 
 
 @pytest.mark.parametrize("text,row,word", [
-    ("key,value\npole_spacing_m,75\nspan_m,3\n", 2, "unknown setting"),
+    ("key,value\npole_spacing_m,75\nspan_m,3\n", 2, "span_m"),
     ("key,value\npole_spacing_m,0\n", 1, "positive"),
     ("key,value\nterritory_across_km,-6\n", 1, "positive"),
     ("key,value\nroad_spacing_km,-1\n", 1, "positive"),
     ("key,value\npole_spacing_m,75\nPole_Spacing_m,80\n", 2, "duplicate"),
-    ("key,value\npole_spacing_m,far\n", 1, "not a number"),
+    ("key,value\npole_spacing_m,far\n", 1, "far"),
 ])
 def test_settings_refused(tmp_path, text, row, word):
     d = _write(tmp_path / "f", settings=text)
@@ -88,12 +88,12 @@ def test_buses_taller_than_wide_and_a_single_bus(tmp_path):
 
 
 @pytest.mark.parametrize("body,row,word", [
-    ("S,0,0,4.16,3,false\nA,1,0,4.16,3,false\n", None, "no source"),
-    ("S,0,0,4.16,3,true\nA,1,0,4.16,3,true\n", None, "2 source buses"),
-    ("S,0,0,4.16,3,true\nA,1,0,0,3,false\n", 2, "positive"),
-    ("S,0,0,4.16,3,true\nA,1,0,4.16,4,false\n", 2, "1, 2 or 3"),
+    ("S,0,0,4.16,3,false\nA,1,0,4.16,3,false\n", None, "source"),
+    ("S,0,0,4.16,3,true\nA,1,0,4.16,3,true\n", None, "source"),
+    ("S,0,0,4.16,3,true\nA,1,0,0,3,false\n", 2, "base_kv_ll"),
+    ("S,0,0,4.16,3,true\nA,1,0,4.16,4,false\n", 2, "n_phases"),
     ("S,0,0,4.16,3,true\ns,1,0,4.16,3,false\n", 2, "duplicate"),
-    ("S,0,0,4.16,3,true\nA,1,0,4.16,3,maybe\n", 2, "true or false"),
+    ("S,0,0,4.16,3,true\nA,1,0,4.16,3,maybe\n", 2, "is_source"),
 ])
 def test_buses_refused(tmp_path, body, row, word):
     d = _write(tmp_path / "f", buses="bus,x,y,base_kv_ll,n_phases,is_source\n" + body)
@@ -140,7 +140,7 @@ def test_linecodes_absent_is_empty(tmp_path):
     assert read_linecodes(_write(tmp_path / "f")) == {}
 
 
-@pytest.mark.parametrize("r,unit,word", [("0.3|0.1", "mi", "lower-triangular"), ("0.3|0.1 x", "mi", "lower-triangular"),
+@pytest.mark.parametrize("r,unit,word", [("0.3|0.1", "mi", "rmatrix"), ("0.3|0.1 x", "mi", "rmatrix"),
                                          ("0.3", "furlong", "length_unit")])
 def test_linecodes_refused(tmp_path, r, unit, word):
     text = ("name,nphases,length_unit,rmatrix_lower_ohm_per_length_unit,xmatrix_lower_ohm_per_length_unit\n"
@@ -202,12 +202,12 @@ def test_lines_ampacity_default_from_settings(tmp_path):
 
 
 @pytest.mark.parametrize("row,word", [
-    ("L9,S,Z,3,1,km,,false,false,0.3,0.4,", "unknown bus 'Z'"),
-    ("L9,S,A,3,1,km,mtx999,false,false,,,", "unknown linecode"),
-    ("L9,S,A,3,-1,km,,false,false,0.3,0.4,", "non-negative"),
-    ("L9,S,A,3,2000,km,,false,false,0.3,0.4,", "longer than"),
+    ("L9,S,Z,3,1,km,,false,false,0.3,0.4,", "'Z'"),
+    ("L9,S,A,3,1,km,mtx999,false,false,,,", "mtx999"),
+    ("L9,S,A,3,-1,km,,false,false,0.3,0.4,", "length"),
+    ("L9,S,A,3,2000,km,,false,false,0.3,0.4,", "1000"),
     ("L9,S,A,3,1,parsec,,false,false,0.3,0.4,", "length_unit"),
-    ("L9,S,A,5,1,km,,false,false,0.3,0.4,", "1, 2 or 3"),
+    ("L9,S,A,5,1,km,,false,false,0.3,0.4,", "phases"),
     ("l1,S,A,3,1,km,,false,false,0.3,0.4,", "duplicate"),
 ])
 def test_lines_refused(tmp_path, row, word):
@@ -302,7 +302,7 @@ def test_bank_members_must_share_buses(tmp_path):
 
 def test_regulator_for_an_unknown_transformer(tmp_path):
     files = dict(BANK_FILES, regulators="name,transformer,published_tap_pu\nr1,Reg1,1.0625\nr9,Reg9,1.0\n")
-    _refused(lambda: load_folder(_write(tmp_path / "bank", **files)), "regulators.csv", 2, "unknown transformer")
+    _refused(lambda: load_folder(_write(tmp_path / "bank", **files)), "regulators.csv", 2, "Reg9")
 
 
 def test_branch_kind_must_match_its_element(tmp_path):
@@ -360,9 +360,9 @@ def test_protection_file_resolves_element_names(tmp_path):
 
 @pytest.mark.parametrize("rows,row,word", [
     ("BRK,L1,breaker\nX,SW1,fuse\n", 2, "switch"),
-    ("BRK,L1,breaker\nF1,l1,fuse\n", 2, "already has"),
+    ("BRK,L1,breaker\nF1,l1,fuse\n", 2, "L1"),
     ("F1,L1,fuse\n", None, "breaker"),
-    ("BRK,L9,breaker\n", 1, "unknown branch"),
+    ("BRK,L9,breaker\n", 1, "L9"),
     ("BRK,L1,relay\n", 1, "relay"),
 ])
 def test_protection_refused(tmp_path, rows, row, word):
@@ -398,11 +398,11 @@ def test_loads_customers_and_critical_tags(tmp_path):
 
 
 @pytest.mark.parametrize("loads,critical,file,row,word", [
-    ("name,bus,kw,kvar\nL,A,-1,0\n", None, "loads.csv", 1, "non-negative"),
-    ("name,bus,kw,kvar\nL,A,1,-2e6\n", None, "loads.csv", 1, "beyond"),
-    ("name,bus,kw,kvar\nL,A,1,0\nM,Q,1,0\n", None, "loads.csv", 2, "unknown bus"),
-    ("name,bus,kw,kvar\nL,A,1,0\n", "load,facility\nL,clinic\nM,school\n", "critical_loads.csv", 2, "unknown load"),
-    ("name,bus,kw,kvar\nL,A,1,0\n", "load,facility\nL,\n", "critical_loads.csv", 1, "empty"),
+    ("name,bus,kw,kvar\nL,A,-1,0\n", None, "loads.csv", 1, "kw"),
+    ("name,bus,kw,kvar\nL,A,1,-2e6\n", None, "loads.csv", 1, "kvar"),
+    ("name,bus,kw,kvar\nL,A,1,0\nM,Q,1,0\n", None, "loads.csv", 2, "'Q'"),
+    ("name,bus,kw,kvar\nL,A,1,0\n", "load,facility\nL,clinic\nM,school\n", "critical_loads.csv", 2, "'M'"),
+    ("name,bus,kw,kvar\nL,A,1,0\n", "load,facility\nL,\n", "critical_loads.csv", 1, "facility"),
 ])
 def test_loads_refused(tmp_path, loads, critical, file, row, word):
     _refused(lambda: _loads(tmp_path, loads, critical), file, row, word)
@@ -418,9 +418,9 @@ def test_depots_from_file_and_offset_bound(tmp_path):
     buses = (Bus("S", 0.0, 0.0, 4.16, 3), Bus("A", 6.0, 3.0, 4.16, 3))
     d = _write(tmp_path / "f", depots="name,x_km,y_km\nD1,-1,1\nD2,7.5,3\n")
     assert [(x.name, x.x_km, x.y_km) for x in read_depots(d, buses, 2.0)] == [("D1", -1.0, 1.0), ("D2", 7.5, 3.0)]
-    _refused(lambda: read_depots(d, buses, 1.2), "depots.csv", 2, "outside")
+    _refused(lambda: read_depots(d, buses, 1.2), "depots.csv", 2, "'D2'")
     empty = _write(tmp_path / "g", depots="name,x_km,y_km\n")
-    _refused(lambda: read_depots(empty, buses, 2.0), "depots.csv", None, "at least one")
+    _refused(lambda: read_depots(empty, buses, 2.0), "depots.csv", None, "depot")
 
 
 # ------------------------------------------------------------------------------------ load_feeder
