@@ -77,15 +77,15 @@ def test_index_levels_become_leading_columns():
 
 def test_format_frame_shapes_and_alignment():
     f = pd.DataFrame({"method": ["a", "b", "c"], "n": [1, 2, 3], "x": [0.5, 1.5, 2.5]}).set_index("method")
-    table, md = format_frame(f, title="T")
-    assert table.title == "T" and len(table.columns) == 3 and table.row_count == 3
+    table, md = format_frame(f, title="Results by method")
+    assert table.title == "Results by method" and len(table.columns) == 3 and table.row_count == 3
     assert [c.header for c in table.columns] == ["method", "n", "x"]
     assert [c.justify for c in table.columns] == ["left", "right", "right"]
     rows = _rows(md)
     assert len(rows) == 2 + 3 and all(len(r) == 3 for r in rows)
     assert rows[2] == ["a", "1", "0.5"]
     text = render_text(table)
-    assert "T" in text and "0.5" in text and "\x1b[" not in text
+    assert "Results by method" in text and "0.5" in text and "\x1b[" not in text
     for m in ("a", "b", "c"):
         assert m in text
 
