@@ -132,16 +132,16 @@ def test_feeder_source_of_a_folder(tmp_path, monkeypatch):
     assert run["feeder_source"] == str(folder.resolve())
 
 
-@pytest.mark.xfail(strict=True, reason="feeder_source('ieee13') says 'builtin:ieee13' even when ./ieee13 is a "
-                   "folder, but load_feeder loads that folder in that case (a folder shadows the built-in), so "
-                   "run.json names the wrong feeder")
-def test_feeder_source_agrees_with_load_feeder_when_a_folder_shadows_a_builtin(tmp_path, monkeypatch):
+def test_feeder_source_agrees_with_load_feeder_when_a_folder_has_a_builtin_name(tmp_path, monkeypatch):
+    """A built-in name always means the built-in feeder, for the loader and for run.json alike."""
     from marl_restore.grid import load_feeder
 
     shutil.copytree(_data_root() / "ieee13", tmp_path / "ieee13")
     monkeypatch.chdir(tmp_path)
-    assert load_feeder("ieee13").folder == str((tmp_path / "ieee13").resolve())
-    assert feeder_source("ieee13") == str((tmp_path / "ieee13").resolve())
+    assert Path(load_feeder("ieee13").folder) == (_data_root() / "ieee13").resolve()
+    assert feeder_source("ieee13") == "builtin:ieee13"
+    assert feeder_source("./ieee13") == str((tmp_path / "ieee13").resolve())
+    assert load_feeder("./ieee13").folder == str((tmp_path / "ieee13").resolve())
 
 
 def test_file_sha256_by_hand(tmp_path):

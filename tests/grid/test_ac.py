@@ -18,6 +18,7 @@ pytest.importorskip("pandapower")
 
 from marl_restore.grid import load_feeder  # noqa: E402
 from marl_restore.grid.ac import run_ac, to_pandapower  # noqa: E402
+from marl_restore.grid.loader import FeederWarning  # noqa: E402
 
 LINE_HEAD = ("name,from_bus,to_bus,phases,length,length_unit,linecode,is_switch,normally_open,"
              "r1_ohm_per_length_unit,x1_ohm_per_length_unit\n")
@@ -66,8 +67,10 @@ def _no_numba_jit():
 
 @pytest.fixture(scope="module")
 def two_bus(tmp_path_factory):
-    return _feeder(tmp_path_factory.mktemp("ac2"), ["S", "A"], ["L,S,A,3,1,km,,false,false,2.0,4.0"],
-                   ["Line.L,line,S,A,3,false"], ["LA,A,500,250"])
+    # a long, heavily loaded line: 0.86 pu at the load, so the loader warns about the limits
+    with pytest.warns(FeederWarning, match="limits"):
+        return _feeder(tmp_path_factory.mktemp("ac2"), ["S", "A"], ["L,S,A,3,1,km,,false,false,2.0,4.0"],
+                       ["Line.L,line,S,A,3,false"], ["LA,A,500,250"])
 
 
 def test_two_bus_voltage_drop_by_hand(two_bus):

@@ -78,8 +78,8 @@ def test_pole_count_follows_length_over_spacing(tmp_path):
     names = _feeder(tmp_path / "b", pole_spacing_m=50).components.names
     assert [n for n in names if n.startswith("pole:")] == ["pole:L1:1", "pole:L1:2", "pole:L1:3", "pole:L1:4",
                                                             "pole:L2:1"]
-    names = _feeder(tmp_path / "c", pole_spacing_m=8).components.names   # 200/8 = 25, 10/8 = 1.25 -> 1
-    assert sum(n.startswith("pole:L1:") for n in names) == 25 and sum(n.startswith("pole:L2:") for n in names) == 1
+    names = _feeder(tmp_path / "c", pole_spacing_m=20).components.names   # 200/20 = 10; 10/20 = 0.5 -> at least 1
+    assert sum(n.startswith("pole:L1:") for n in names) == 10 and sum(n.startswith("pole:L2:") for n in names) == 1
 
 
 @pytest.mark.parametrize("c_nf_per_km,cable", [(UNDERGROUND_NF_PER_MI / MI_KM, False),

@@ -10,9 +10,9 @@ import pytest
 
 from marl_restore.grid import Branch, Bus, FeederFormatError, FeederSettings, load_feeder
 from marl_restore.grid.feeder import S_BASE_KVA
-from marl_restore.grid.loader import (UNDERGROUND_NF_PER_MI, _BusRef, derive_protection, load_folder, read_buses,
-                                      read_depots, read_linecodes, read_lines, read_loads, read_protection,
-                                      read_settings, read_transformers)
+from marl_restore.grid.loader import (UNDERGROUND_NF_PER_MI, _BusRef, default_territory_km, derive_protection,
+                                      load_folder, read_buses, read_depots, read_linecodes, read_lines, read_loads,
+                                      read_protection, read_settings, read_transformers, scale_buses)
 
 MI_KM, KFT_KM, FT_KM = 1.609344, 0.3048, 0.0003048
 
@@ -65,26 +65,43 @@ def test_settings_refused(tmp_path, text, row, word):
 BUSES = "bus,x,y,base_kv_ll,n_phases,is_source\nS,100,0,4.16,3,true\nA,300,50,4.16,3,false\nB,200,20,4.16,1,false\n"
 
 
-def test_buses_scaled_so_the_longer_side_spans_the_territory(tmp_path):
-    buses, source = read_buses(_write(tmp_path / "f", buses=BUSES), FeederSettings("f", territory_across_km=6.0))
+def test_buses_are_read_in_their_own_coordinates(tmp_path):
+    buses, source = read_buses(_write(tmp_path / "f", buses=BUSES))
     assert source == "S"
+    assert [(b.name, b.x_km, b.y_km) for b in buses] == [("S", 100.0, 0.0), ("A", 300.0, 50.0), ("B", 200.0, 20.0)]
+    assert [b.n_phases for b in buses] == [3, 3, 1] and [b.is_source for b in buses] == [True, False, False]
+    assert all(b.kv_ll == 4.16 for b in buses)
+
+
+def test_buses_scaled_so_the_longer_side_spans_the_territory(tmp_path):
+    raw, _ = read_buses(_write(tmp_path / "f", buses=BUSES))
+    buses = scale_buses(raw, 6.0)
     # x spans 200 units (the longer side) -> 6 km: 0.03 km per unit, origin at the minimum corner
     xy = {b.name: (b.x_km, b.y_km) for b in buses}
     assert xy["S"] == pytest.approx((0.0, 0.0))
     assert xy["A"] == pytest.approx((6.0, 1.5))
     assert xy["B"] == pytest.approx((3.0, 0.6))
-    assert [b.n_phases for b in buses] == [3, 3, 1] and [b.is_source for b in buses] == [True, False, False]
-    assert all(b.kv_ll == 4.16 for b in buses)
+    assert [b.kv_ll for b in buses] == [b.kv_ll for b in raw] and [b.name for b in buses] == ["S", "A", "B"]
 
 
 def test_buses_taller_than_wide_and_a_single_bus(tmp_path):
     text = "bus,x,y,base_kv_ll,n_phases,is_source\nS,0,0,12.47,3,true\nA,1,-40,12.47,3,false\n"
-    buses, _ = read_buses(_write(tmp_path / "f", buses=text), FeederSettings("f", territory_across_km=10.0))
+    buses = scale_buses(read_buses(_write(tmp_path / "f", buses=text))[0], 10.0)
     assert (buses[0].x_km, buses[0].y_km) == pytest.approx((0.0, 10.0))
     assert (buses[1].x_km, buses[1].y_km) == pytest.approx((0.25, 0.0))
     one = "bus,x,y,base_kv_ll,n_phases,is_source\nS,5,7,12.47,3,true\n"
-    buses, _ = read_buses(_write(tmp_path / "g", buses=one), FeederSettings("g"))
+    buses = scale_buses(read_buses(_write(tmp_path / "g", buses=one))[0], 6.0)
     assert (buses[0].x_km, buses[0].y_km) == (0.0, 0.0)
+
+
+def test_default_territory_from_the_line_length(tmp_path):
+    # the side of a square with 0.12 km of line per km^2, at least 6 km
+    assert default_territory_km(12.0) == pytest.approx(10.0)
+    assert default_territory_km(48.0) == pytest.approx(20.0)
+    assert default_territory_km(1.0) == 6.0 and default_territory_km(0.0) == 6.0
+    f = load_folder(_lateral_folder(tmp_path))  # 4.5 km of line, no settings.csv: sqrt(4.5 / 0.12) = 6.12 km
+    assert f.settings.territory_across_km == pytest.approx(math.sqrt(37.5))
+    assert max(np.ptp(f.bus_xy_km[:, 0]), np.ptp(f.bus_xy_km[:, 1])) == pytest.approx(math.sqrt(37.5))
 
 
 @pytest.mark.parametrize("body,row,word", [
@@ -97,7 +114,7 @@ def test_buses_taller_than_wide_and_a_single_bus(tmp_path):
 ])
 def test_buses_refused(tmp_path, body, row, word):
     d = _write(tmp_path / "f", buses="bus,x,y,base_kv_ll,n_phases,is_source\n" + body)
-    _refused(lambda: read_buses(d, FeederSettings("f")), "buses.csv", row, word)
+    _refused(lambda: read_buses(d), "buses.csv", row, word)
 
 
 # ------------------------------------------------------------------------------------ linecodes
@@ -158,7 +175,7 @@ LINE_HEAD = ("name,from_bus,to_bus,phases,length,length_unit,linecode,is_switch,
 
 def _lines(tmp_path, rows: str, codes=LINECODES, settings=FeederSettings("f"), max_km=1000.0):
     d = _write(tmp_path / "f", buses=LINE_BUSES, linecodes=codes, lines=LINE_HEAD + rows)
-    buses, _ = read_buses(d, settings)
+    buses, _ = read_buses(d)
     return read_lines(d, _BusRef(buses), read_linecodes(d), settings, max_km)
 
 
@@ -269,7 +286,7 @@ BANK_FILES = dict(
 
 def test_transformer_records_with_regulator_taps(tmp_path):
     d = _write(tmp_path / "bank", **BANK_FILES)
-    buses, _ = read_buses(d, FeederSettings("bank"))
+    buses, _ = read_buses(d)
     xf = read_transformers(d, _BusRef(buses))
     assert set(xf) == {"reg1", "reg2", "reg3", "xt"}
     assert [xf[k].tap_pu for k in ("reg1", "reg2", "reg3", "xt")] == [1.0625, 1.05, 1.06875, 1.0]
@@ -382,7 +399,7 @@ def _loads(tmp_path, loads: str, critical: str | None = None, settings=FeederSet
     if critical is not None:
         files["critical_loads"] = critical
     d = _write(tmp_path / "ld", **files)
-    buses, _ = read_buses(d, settings)
+    buses, _ = read_buses(d)
     return read_loads(d, _BusRef(buses), settings, 1e6)
 
 

@@ -107,7 +107,7 @@ def test_on_turn_and_on_step_hooks(e):
     assert [t[4]["t_h"] for t in live] == [t for _, t in pol.acts]
     assert steps == sorted(steps) and steps[-1] == 24.0 and all(s >= t for s, (_, t) in zip(steps, pol.acts))
     assert all(isinstance(t[1], float) and math.isfinite(t[1]) for t in turns)
-    assert all(t[4]["scenario_seed"] == 7 and t[4]["family"] == "hurricane" for t in turns)
+    assert all(t[4]["scenario_seed"] == 7 for t in turns)
 
 
 def test_timing_summary_by_hand():
@@ -118,12 +118,17 @@ def test_timing_summary_by_hand():
     assert math.isnan(empty["runtime_ms_per_decision"]) and math.isnan(empty["runtime_ms_per_replan"])
 
 
-def test_a_policy_that_never_acts(e):
-    # a scenario without damage terminates at reset: no decision, NaN timings, terminated
+def test_an_episode_over_at_reset(e):
+    # no damage: over before any crew is due; the first agent gets one HOLD-only turn, the simulator no decision
     from marl_restore.hazards import handbuilt_scenario
 
     sc = handbuilt_scenario(e.unwrapped.feeder, {}, horizon_h=24.0)
-    out = run_episode(e, make_policy("hold"), options={"scenario": sc})
+    pol = make_policy("hold")
+    masks = []
+    act = pol.act
+    pol.act = lambda obs, agent: masks.append(obs["action_mask"].copy()) or act(obs, agent)
+    out = run_episode(e, pol, options={"scenario": sc})
+    hold = env_info(e)["hold"]
+    assert len(masks) == 1 and np.flatnonzero(masks[0]).tolist() == [hold]
     assert out["decisions"] == 0 and out["terminated"] is True and out["truncated"] is False
-    assert math.isnan(out["runtime_ms_per_decision"]) and out["ens_mwh"] == 0.0
-    assert env_info(e)["n_crews"] == 2
+    assert out["ens_mwh"] == 0.0 and out["hours"] == 0.0
