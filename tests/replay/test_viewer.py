@@ -191,7 +191,7 @@ def _bad_files(src, tmp_path) -> dict:
     i = next(i for i, r in enumerate(body) if r["type"] == "decision")
     body[i].pop("crew")
     (tmp_path / "nocrew.jsonl").write_text("\n".join([lines[0]] + [json.dumps(r) for r in body]) + "\n")
-    out["decision field"] = (tmp_path / "nocrew.jsonl", "lacks the field 'crew'")
+    out["decision field"] = (tmp_path / "nocrew.jsonl", "a string 'crew'")
     out["missing"] = (tmp_path / "nowhere.jsonl", "does not exist")
     return out
 
