@@ -65,7 +65,8 @@ def _die_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
 
 
-def _init_worker(parent_pid: int, modules: tuple[str, ...], torch_threads: int) -> None:
+def _init_worker(parent_pid: int, modules: tuple[str, ...], torch_threads: int, pids) -> None:
+    pids.put(os.getpid())  # so that the parent can terminate exactly its own workers
     _die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and terminates us
     for mod in modules:
@@ -88,13 +89,22 @@ class WorkerPool:
         self.modules = tuple(modules)
         self.torch_threads = int(torch_threads)
         self._ex: ProcessPoolExecutor | None = None
+        self._pids = None
+        self._known_pids: set[int] = set()
 
     def _executor(self) -> ProcessPoolExecutor:
         if self._ex is None:
-            self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
-                                           initializer=_init_worker,
-                                           initargs=(os.getpid(), self.modules, self.torch_threads))
+            ctx = mp.get_context("spawn")
+            self._pids = ctx.SimpleQueue()
+            self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=_init_worker,
+                                           initargs=(os.getpid(), self.modules, self.torch_threads, self._pids))
         return self._ex
+
+    def worker_pids(self) -> set[int]:
+        """Process ids of the workers started so far."""
+        while self._pids is not None and not self._pids.empty():
+            self._known_pids.add(int(self._pids.get()))
+        return set(self._known_pids)
 
     def unordered(self, fn: Callable, args: Iterable[tuple]) -> Iterator[tuple[int, object]]:
         """``(index, fn(*args[index]))`` as each task finishes (in order when ``workers`` is 0)."""
@@ -122,18 +132,22 @@ class WorkerPool:
 
     def close(self, terminate: bool = False) -> None:
         """Shut the workers down; ``terminate`` kills running tasks instead of waiting for them."""
-        ex, self._ex = self._ex, None
-        if ex is None:
+        if self._ex is None:
             return
+        pids = self.worker_pids()
+        ex, self._ex = self._ex, None
         if not terminate:
             ex.shutdown(wait=True, cancel_futures=True)
-            return
-        procs = list(mp.active_children())
-        ex.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.join(timeout=5)
+        else:
+            ex.shutdown(wait=False, cancel_futures=True)
+            for pid in pids:
+                try:
+                    os.kill(pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+            ex.shutdown(wait=True)  # reaps the terminated workers
+        self._pids.close()
+        self._pids, self._known_pids = None, set()
 
     def __enter__(self) -> "WorkerPool":
         return self

@@ -78,9 +78,6 @@ def test_an_exception_in_the_with_block_terminates_the_workers():
     assert _wait_dead(pids)
 
 
-@pytest.mark.xfail(strict=True, reason="WorkerPool.close(terminate=True) terminates every multiprocessing "
-                   "child of the process (mp.active_children()), not only its own workers: a task error in one "
-                   "pool kills the workers of another pool or any other child process")
 def test_terminating_a_pool_spares_other_child_processes():
     other = mp.get_context("spawn").Process(target=time.sleep, args=(30,), daemon=True)
     other.start()

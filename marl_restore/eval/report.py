@@ -32,8 +32,12 @@ def _flat(frame: pd.DataFrame) -> pd.DataFrame:
 def to_markdown(frame: pd.DataFrame) -> str:
     """A GitHub-style markdown table of a frame of strings (index levels as leading columns)."""
     f = _flat(frame).astype(str)
-    head = [str(c) for c in f.columns]
-    esc = [[v.replace("|", "\\|") for v in row] for row in f.to_numpy().tolist()]
+
+    def cell(v: str) -> str:
+        return str(v).replace("|", "\\|").replace("\r\n", "<br>").replace("\n", "<br>")
+
+    head = [cell(c) for c in f.columns]
+    esc = [[cell(v) for v in row] for row in f.to_numpy().tolist()]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join([" --- "] * len(head)) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in esc]
     return "\n".join(lines)

@@ -126,8 +126,8 @@ def read_table(folder: Path, name: str, required: Iterable[str], optional: bool 
             header = reader.fieldnames or []
             rows = []
             for rec in reader:
-                if None in rec:  # more cells than header columns
-                    raise FeederFormatError(path, reader.line_num - 1, "row has more cells than the header")
+                if None in rec:  # more cells than header columns (rows count as Table iterates them)
+                    raise FeederFormatError(path, len(rows) + 1, "row has more cells than the header")
                 rows.append({k.strip(): (v if v is not None else "") for k, v in rec.items()})
     except FeederFormatError:
         raise

@@ -50,16 +50,12 @@ def test_markdown_escapes_pipes_in_cells():
     assert rows[2:] == [["x|y", "|"], ["plain", "z"]]
 
 
-@pytest.mark.xfail(strict=True, reason="to_markdown escapes '|' in cells but not in the header (column and "
-                   "index names), so a header with a pipe adds a column and breaks the table")
 def test_markdown_escapes_pipes_in_headers():
     f = pd.DataFrame({"a|b": ["1"], "c": ["2"]})
     rows = _rows(to_markdown(f))
     assert [len(r) for r in rows] == [2, 2, 2]
 
 
-@pytest.mark.xfail(strict=True, reason="to_markdown writes a newline inside a cell as is, which ends the table "
-                   "row in the middle of the cell (GitHub tables need '<br>' there)")
 def test_markdown_keeps_a_multi_line_cell_in_its_row():
     f = pd.DataFrame({"a": ["line 1\nline 2"], "b": ["x"]})
     assert len(to_markdown(f).splitlines()) == 3

@@ -57,9 +57,6 @@ def test_extra_cells_name_their_row(tmp_path):
     _refused(lambda: _table(tmp_path, "a,b\n1,2\n3,4\n5,6,7\n", required=("a",)), 3, "cells")
 
 
-@pytest.mark.xfail(strict=True, reason="read_table numbers the extra-cells error by physical line "
-                   "(reader.line_num - 1), so a blank line above shifts it off the 1-based data row that "
-                   "Table iteration and every other error use (row 3 instead of 2 here)")
 def test_extra_cells_row_matches_the_data_row_after_a_blank_line(tmp_path):
     text = "a,b\n1,2\n\n5,6,7\n"
     _refused(lambda: _table(tmp_path, text, required=("a",)), 2, "cells")
