@@ -156,26 +156,24 @@ class Feeder:
     def bus_xy_km(self) -> np.ndarray:
         return np.array([[b.x_km, b.y_km] for b in self.buses], dtype=float)
 
+    def _per_bus(self, items, field: str) -> np.ndarray:
+        """Sum of ``item.field`` per bus over loads or capacitors."""
+        out = np.zeros(self.n_buses)
+        for it in items:
+            out[self.bus_index[it.bus]] += getattr(it, field)
+        return out
+
     @functools.cached_property
     def bus_load_kw(self) -> np.ndarray:
-        out = np.zeros(self.n_buses)
-        for ld in self.loads:
-            out[self.bus_index[ld.bus]] += ld.kw
-        return out
+        return self._per_bus(self.loads, "kw")
 
     @functools.cached_property
     def bus_load_kvar(self) -> np.ndarray:
-        out = np.zeros(self.n_buses)
-        for ld in self.loads:
-            out[self.bus_index[ld.bus]] += ld.kvar
-        return out
+        return self._per_bus(self.loads, "kvar")
 
     @functools.cached_property
     def bus_cap_kvar(self) -> np.ndarray:
-        out = np.zeros(self.n_buses)
-        for cap in self.capacitors:
-            out[self.bus_index[cap.bus]] += cap.kvar
-        return out
+        return self._per_bus(self.capacitors, "kvar")
 
     @functools.cached_property
     def bus_critical(self) -> np.ndarray:

@@ -118,3 +118,33 @@ def test_record_dir_writes_one_replay_per_episode(tmp_path):
         row = df[df["seed"] == rep.header["scenario_seed"]].iloc[0]
         assert rep.summary["ens_mwh"] == pytest.approx(row["ens_mwh"])
         assert rep.header["fingerprint"] == row["fingerprint"]
+
+
+def test_interrupted_run_resumes_to_the_same_frame(tiny_df, tmp_path, monkeypatch):
+    """Rows stream to the partial file; --resume runs only what is missing and gives the uninterrupted frame."""
+    from marl_restore.eval import runner
+
+    partial = tmp_path / "out" / "results.partial.jsonl"
+    calls = {"n": 0}
+    real = runner._run_chunk
+
+    def flaky(*a):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return real(*a)
+
+    monkeypatch.setattr(runner, "_run_chunk", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(TINY, progress=False, partial=partial)
+    assert len(partial.read_text().splitlines()) == 1 + 3  # the config line and three finished rows
+    calls["n"] = -100
+    done = evaluate(TINY, progress=False, partial=partial, resume=True)
+    assert calls["n"] == -100 + len(tiny_df) - 3  # only the missing pairs ran
+    pd.testing.assert_frame_equal(_det(done), _det(tiny_df))
+    assert not partial.exists()
+    with pytest.raises(KeyboardInterrupt):  # a partial file of another configuration is refused on resume
+        calls["n"] = 0
+        evaluate(TINY, progress=False, partial=partial)
+    with pytest.raises(ValueError, match="another configuration"):
+        evaluate(replace(TINY, n_scenarios=3), progress=False, partial=partial, resume=True)
