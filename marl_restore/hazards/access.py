@@ -38,13 +38,15 @@ TREE_CLEAR_MEDIAN_H = 12.0
 TREE_CLEAR_SIGMA_LN = 0.8
 
 
-def road_closure_probability(gust_mps, depth_m, road_class) -> np.ndarray:
+def road_closure_probability(gust_mps, depth_m, road_class, wind_scale: float = 1.0) -> np.ndarray:
     """Closure probability ``q_e`` per road segment: union of wind and flood fragility.
 
     Args:
         gust_mps: Peak 3-s gust at each segment (m/s), shape (n,).
         depth_m: Peak flood depth at each segment (m), shape (n,).
         road_class: Integer class per segment (0 = arterial, 1 = local), shape (n,).
+        wind_scale: multiplier on the wind (tree-fall) term only, in [0, 1] (a family's
+            ``road_q_scale``); the flood term is physical (closed from 0.3 m, parameters.md section 5).
 
     Returns:
         ``q_e`` in [0, 1], shape (n,).
@@ -53,7 +55,9 @@ def road_closure_probability(gust_mps, depth_m, road_class) -> np.ndarray:
     if not np.issubdtype(cls.dtype, np.integer) or np.any((cls < 0) | (cls > 1)):
         raise ValueError(f"road_class must be integers in {{0, 1}}, got {road_class}")
     v50 = np.array([ROAD_WIND_V50_MPS[c] for c in ROAD_CLASSES])[cls]
-    p_wind = lognormal_fragility(gust_mps, v50, ROAD_WIND_BETA)
+    if not 0.0 <= wind_scale <= 1.0:
+        raise ValueError(f"wind_scale must be in [0, 1], got {wind_scale}")
+    p_wind = wind_scale * lognormal_fragility(gust_mps, v50, ROAD_WIND_BETA)
     p_flood = lognormal_fragility(depth_m, CLOSURE_DEPTH_M, CLOSURE_DEPTH_BETA)
     return union_probability(p_wind, p_flood)
 

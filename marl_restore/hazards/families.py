@@ -47,9 +47,10 @@ class FamilySpec:
         flood_sigma_m: GP standard deviation of the depth perturbation.
         flood_ell_km: GP correlation length.
         copula_ell_km: correlation length of the damage copula.
-        road_q_scale: multiplier on road closure probabilities (access loss). The per-km tree
-            closure curves of parameters.md section 5 (assumed) close about half of the 0.75-1 km
-            segments in a Cat 2-4 storm; 0.35 calibrates that to about a fifth.
+        road_q_scale: multiplier on the wind (tree-fall) road closure probability only (access
+            loss); flood closure is physical and not scaled. The per-km tree closure curves of
+            parameters.md section 5 (assumed) close about half of the 0.75-1 km segments in a Cat
+            2-4 storm; 0.35 calibrates that to about a fifth.
         rho0: travel-time inflation at t=0 (eases to 1 by ``rho_end_h``).
         rho_end_h: time by which debris inflation is gone.
         recession_h: flood recession time constant (roads reopen as depth falls).

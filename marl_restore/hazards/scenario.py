@@ -289,7 +289,7 @@ def sample_scenario(feeder, family: str, seed: int, *, horizon_h: float = DEFAUL
     tau = sample_repair_times_h(rng_repair, par["repair_mu"], par["repair_sigma"], shift_h)
     repair = np.where(damaged, tau, np.nan)
     estimate = np.array([truncated_lognormal_mean_h(c.repair_mu, c.repair_sigma, shift_h) for c in CLASS_TABLE])
-    q = np.clip(road_closure_probability(gust[n_c:], depth[n_c:], roads.road_class) * spec.road_q_scale, 0.0, 1.0)
+    q = road_closure_probability(gust[n_c:], depth[n_c:], roads.road_class, wind_scale=spec.road_q_scale)
     closed, reopen = sample_road_closures(rng_roads, q, depth[n_c:], recession_h=float(rng_roads.uniform(*spec.recession_h)))
     closed = np.asarray(closed, bool)
     rising = closed & (depth[n_c:] >= 0.3) & (rng_roads.random(len(q)) < 0.5)

@@ -100,3 +100,22 @@ def test_travel_time():
         travel_time_h(1.0, 1.0, 0.0)
     with pytest.raises(ValueError, match="distance_km"):
         travel_time_h(-1.0, 1.0, 40.0)
+
+
+def test_wind_scale_applies_to_the_wind_term_only():
+    """A road under 1 m of water is closed (p = Phi(ln(1/0.3)/0.25) = 0.99999) whatever the family's
+    road_q_scale; the scale multiplies the tree-fall term: q = 1 - (1 - s p_w)(1 - p_f)."""
+    from scipy.stats import norm
+
+    from marl_restore.hazards.access import road_closure_probability
+
+    gust = np.array([0.0, 55.0, 55.0])
+    depth = np.array([1.0, 0.0, 0.3])
+    cls = np.array([1, 0, 0])
+    q = road_closure_probability(gust, depth, cls, wind_scale=0.35)
+    p_flood_1m = norm.cdf(np.log(1.0 / 0.3) / 0.25)
+    assert q[0] == pytest.approx(p_flood_1m) and q[0] > 0.9999
+    assert q[1] == pytest.approx(0.35 * 0.5)  # arterial median gust 55 m/s: p_w = 0.5
+    assert q[2] == pytest.approx(1 - (1 - 0.175) * (1 - 0.5))  # 0.3 m: p_f = 0.5
+    with pytest.raises(ValueError, match="wind_scale"):
+        road_closure_probability(gust, depth, cls, wind_scale=1.5)
