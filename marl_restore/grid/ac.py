@@ -107,12 +107,12 @@ def _apply_state(feeder, net, meta, sw, on, served, load_scale: float, source_v_
     sw_of = {int(k): s for s, k in enumerate(feeder.topology.switch_branch)}
     for k, (kind, idx) in enumerate(meta["kinds"]):
         both = bool(on[ends[k, 0]] and on[ends[k, 1]])
+        closed = bool(sw[sw_of[k]]) if k in sw_of else True  # a load-break switch on a line opens the line
         if kind == "switch":
-            closed = bool(sw[sw_of[k]]) if k in sw_of else True
             net.switch.at[idx, "closed"] = closed and both
         else:
             table = {"line": net.line, "trafo": net.trafo, "impedance": net.impedance}[kind]
-            table.at[idx, "in_service"] = both
+            table.at[idx, "in_service"] = both and closed
     net.load.loc[meta["load"], "in_service"] = served
     net.load.loc[meta["load"], "p_mw"] = meta["load_p"] * load_scale
     net.load.loc[meta["load"], "q_mvar"] = meta["load_q"] * load_scale

@@ -20,10 +20,12 @@ from .roads import build_road_graph
 from .topology import Topology
 
 __all__ = ["Bus", "Branch", "Load", "Capacitor", "ProtectiveDevice", "Depot", "FeederSettings", "Feeder",
-           "S_BASE_KVA", "BRANCH_KINDS", "PROTECTION_KINDS"]
+           "S_BASE_KVA", "BRANCH_KINDS", "PROTECTION_KINDS", "PROTECTION_SCHEMES"]
 
 BRANCH_KINDS = ("line", "switch", "transformer", "regulator")
-PROTECTION_KINDS = ("breaker", "recloser", "fuse")
+PROTECTION_KINDS = ("breaker", "recloser", "fuse", "switch")
+#: which devices of protection.csv a feeder keeps: the published ones, or those plus the added sectionalizing
+PROTECTION_SCHEMES = ("published", "sectionalizing")
 S_BASE_KVA = 1000.0
 
 
@@ -76,9 +78,20 @@ class Capacitor:
 
 @dataclass(frozen=True)
 class ProtectiveDevice:
+    """A device on a branch: a protective device (``breaker``, ``recloser``, ``fuse``) or a
+    load-break ``switch`` (a disconnect a crew operates; ``remote`` ones by SCADA).
+
+    ``scheme`` is ``published`` (in the published feeder) or ``sectionalizing`` (added, an
+    assumption recorded in the feeder's ``SOURCE.md``); ``load_feeder(..., protection="published")``
+    keeps only the former.
+    """
+
     name: str
     branch: str
     kind: str
+    remote: bool = False
+    scheme: str = "published"
+    normally_open: bool = False
 
 
 @dataclass(frozen=True)
@@ -100,6 +113,8 @@ class FeederSettings:
         customers_per_kw: customers per kW of load where loads.csv gives none [0.25].
         line_ampacity_a: line rating where lines.csv gives no ``ampacity_a`` [400].
         road_spacing_km: block size of the road grid; 0 means ``territory_across_km / 10`` [0].
+        protection: which devices of ``protection.csv`` to keep: ``sectionalizing`` (all: the
+            published ones plus the added reclosers and load-break switches) or ``published``.
     """
 
     name: str
@@ -108,6 +123,7 @@ class FeederSettings:
     customers_per_kw: float = 0.25
     line_ampacity_a: float = 400.0
     road_spacing_km: float = 0.0
+    protection: str = "sectionalizing"
 
 
 @dataclass(frozen=True, eq=False)

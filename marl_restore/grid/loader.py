@@ -29,7 +29,7 @@ from typing import Iterable
 import networkx as nx
 import numpy as np
 
-from .feeder import (BRANCH_KINDS, PROTECTION_KINDS, S_BASE_KVA, Branch, Bus, Capacitor, Depot, Feeder, FeederSettings,
+from .feeder import (BRANCH_KINDS, PROTECTION_KINDS, PROTECTION_SCHEMES, S_BASE_KVA, Branch, Bus, Capacitor, Depot, Feeder, FeederSettings,
                      Load, ProtectiveDevice)
 from .io import FeederFormatError, Table, read_table
 from .powerflow import DEFAULT_LIMITS, lindistflow
@@ -115,6 +115,8 @@ _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 #: upper bounds of the settings (each keeps the derived components and road graph bounded)
 _SETTING_MAX = {"territory_across_km": 500.0, "pole_spacing_m": 10_000.0, "customers_per_kw": 10.0,
                 "line_ampacity_a": 1e5, "road_spacing_km": 50.0}
+#: settings that are text, not numbers
+_TEXT_SETTINGS = ("name", "protection")
 #: settings for which 0 means "derive"
 _SETTING_ZERO_OK = ("road_spacing_km", "territory_across_km")
 
@@ -130,9 +132,13 @@ def read_settings(folder: Path) -> FeederSettings:
             key = tab.text(row, rec, "key")
             if key not in known:
                 raise tab.error(row, f"unknown setting {key!r}; known: {', '.join(sorted(known))}")
-            values[key] = rec["value"].strip() if key == "name" else tab.float(row, rec, "value")
-            if key == "name":
+            if key in _TEXT_SETTINGS:
+                values[key] = rec["value"].strip()
+                if key == "protection" and values[key] not in PROTECTION_SCHEMES:
+                    raise tab.error(row, f"setting 'protection' = {values[key]!r}: choose one of "
+                                         f"{', '.join(PROTECTION_SCHEMES)}")
                 continue
+            values[key] = tab.float(row, rec, "value")
             if values[key] < 0 or (values[key] == 0 and key not in _SETTING_ZERO_OK):
                 raise tab.error(row, f"setting {key!r} must be positive")
             if values[key] > _SETTING_MAX[key]:
@@ -450,9 +456,15 @@ def read_capacitors(folder: Path, bus: _BusRef) -> tuple[Capacitor, ...]:
                  for row, rec in tab)
 
 
-def read_protection(folder: Path, branches: tuple[Branch, ...], buses: tuple[Bus, ...],
-                    source: str) -> tuple[ProtectiveDevice, ...]:
-    """``protection.csv``, or the default scheme (:func:`derive_protection`) when it is absent."""
+def read_protection(folder: Path, branches: tuple[Branch, ...], buses: tuple[Bus, ...], source: str,
+                    scheme: str = "sectionalizing") -> tuple[ProtectiveDevice, ...]:
+    """``protection.csv``, or the default scheme (:func:`derive_protection`) when it is absent.
+
+    Columns ``device, branch, kind`` (+ ``remote``, ``scheme``, ``normally_open``). ``kind`` is a
+    protective device (``breaker``, ``recloser``, ``fuse``) on a line or transformer, or ``switch``:
+    a load-break switch on a line (or, on a switch branch of branches.csv, its ``remote`` flag).
+    With ``scheme="published"`` the rows of scheme ``sectionalizing`` (added devices) are left out.
+    """
     tab = read_table(folder, "protection.csv", ["device", "branch", "kind"], optional=True)
     if tab is None:
         return tuple(derive_protection(branches, {b.name: b for b in buses}, source))
@@ -467,13 +479,20 @@ def read_protection(folder: Path, branches: tuple[Branch, ...], buses: tuple[Bus
         br = by_name.get(tab.text(row, rec, "branch").lower())
         if br is None:
             raise tab.error(row, f"unknown branch {rec['branch']!r} (not in branches.csv)")
-        if br.kind == "switch":
+        kind = tab.text(row, rec, "kind", PROTECTION_KINDS)
+        if br.kind == "switch" and kind != "switch":
             raise tab.error(row, f"branch {br.name!r} is a switch; protective devices sit on lines or transformers")
+        if kind == "switch" and br.kind not in ("line", "switch"):
+            raise tab.error(row, f"a load-break switch sits on a line; branch {br.name!r} is a {br.kind}")
         if br.name in used:
-            raise tab.error(row, f"branch {br.name!r} already has a protective device")
+            raise tab.error(row, f"branch {br.name!r} already has a device")
         used.add(br.name)
-        devices.append(ProtectiveDevice(tab.text(row, rec, "device"), br.name,
-                                        tab.text(row, rec, "kind", PROTECTION_KINDS)))
+        sch = tab.text(row, rec, "scheme", PROTECTION_SCHEMES) if (rec.get("scheme") or "").strip() else "published"
+        if scheme == "published" and sch != "published":
+            continue
+        devices.append(ProtectiveDevice(tab.text(row, rec, "device"), br.name, kind,
+                                        tab.bool(row, rec, "remote", False), sch,
+                                        tab.bool(row, rec, "normally_open", False)))
     if not any(d.kind == "breaker" for d in devices):
         raise tab.error(None, "no feeder breaker: one row needs kind=breaker")
     return tuple(devices)
@@ -571,9 +590,17 @@ def _check_intact_feasible(feeder: Feeder) -> None:
                       FeederWarning, stacklevel=3)
 
 
-def load_folder(folder: Path) -> Feeder:
-    """Read a feeder folder (no caching; :func:`load_feeder` caches)."""
+def load_folder(folder: Path, protection: str | None = None) -> Feeder:
+    """Read a feeder folder (no caching; :func:`load_feeder` caches).
+
+    ``protection``: ``"sectionalizing"`` (every device of protection.csv, the default) or
+    ``"published"`` (only the published devices); None takes the ``protection`` setting.
+    """
     settings = read_settings(folder)
+    if protection is not None:
+        if protection not in PROTECTION_SCHEMES:
+            raise ValueError(f"protection = {protection!r}: choose one of {', '.join(PROTECTION_SCHEMES)}")
+        settings = replace(settings, protection=protection)
     raw_buses, source = read_buses(folder)
     bus = _BusRef(raw_buses)
     lines = read_lines(folder, bus, read_linecodes(folder), settings, MAX_LINE_KM)
@@ -583,7 +610,7 @@ def load_folder(folder: Path) -> Feeder:
     _check_sizes(folder, lines, used, settings)
     buses = scale_buses(raw_buses, settings.territory_across_km)
     feeder = Feeder(settings.name, buses, branches, read_loads(folder, bus, settings, MAX_LOAD_KW),
-                    read_capacitors(folder, bus), read_protection(folder, branches, buses, source),
+                    read_capacitors(folder, bus), read_protection(folder, branches, buses, source, settings.protection),
                     read_depots(folder, buses, MAX_DEPOT_OFFSET_ACROSS * settings.territory_across_km), settings,
                     source, str(folder))
     _check_intact_feasible(feeder)
@@ -613,21 +640,25 @@ def _stamps(folder: Path) -> tuple:
 
 
 @functools.lru_cache(maxsize=16)
-def _load_cached(folder: str, stamps: tuple) -> Feeder:
-    return load_folder(Path(folder))
+def _load_cached(folder: str, stamps: tuple, protection: str | None) -> Feeder:
+    return load_folder(Path(folder), protection)
 
 
-def load_feeder(name_or_path: str | Path | Feeder) -> Feeder:
+def load_feeder(name_or_path: str | Path | Feeder, protection: str | None = None) -> Feeder:
     """Load a built-in feeder by name (``"ieee13"``, ``"ieee123"``) or a feeder folder.
 
     A built-in name always means the built-in feeder (a folder of that name in the working
     directory is ``./ieee13``). Loaded feeders are cached per folder until one of its files changes.
+    ``protection="published"`` keeps only the published protective devices and switches (the
+    library's 0.2 model); the default is the feeder's ``protection`` setting (``sectionalizing``).
 
     Raises:
         FeederFormatError: the folder is malformed (the message names file, row and problem).
         FileNotFoundError: neither a built-in name nor an existing folder.
     """
     if isinstance(name_or_path, Feeder):
+        if protection is not None and protection != name_or_path.settings.protection:
+            return load_feeder(name_or_path.folder, protection)
         return name_or_path
     text = str(name_or_path)
     if text.lower() in builtin_feeders():
@@ -638,4 +669,4 @@ def load_feeder(name_or_path: str | Path | Feeder) -> Feeder:
             raise FileNotFoundError(
                 f"feeder {text!r} is neither a built-in feeder ({', '.join(builtin_feeders())}) nor a folder")
     folder = folder.resolve()
-    return _load_cached(str(folder), _stamps(folder))
+    return _load_cached(str(folder), _stamps(folder), protection)

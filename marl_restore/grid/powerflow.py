@@ -199,7 +199,7 @@ def resolve_state(feeder, switch_closed=None, load_served=None, bus_energized=No
 
 
 def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowLimits | None = None, *,
-                bus_energized=None, damaged=None, load_scale: float = 1.0) -> LinDistFlowResult:
+                bus_energized=None, damaged=None, load_scale: float = 1.0, open_branches=None) -> LinDistFlowResult:
     """LinDistFlow of ``feeder`` in one radial configuration.
 
     Args:
@@ -212,6 +212,7 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
         bus_energized: energized flag per bus; default ``feeder.topology.state(damaged, switch_closed)``.
         damaged: damaged components (mask, indices or names) for the topology, default none.
         load_scale: multiplier on every load's kW and kvar (capacitors unchanged).
+        open_branches: indices of further open branches (blown fuses), with ``bus_energized``.
 
     Raises:
         NonRadialError: the energized closed network is not a tree.
@@ -224,7 +225,7 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
         zb = np.zeros(nl)
         return LinDistFlowResult(np.full(nb, np.nan), zb, zb.copy(), zb.copy(), np.zeros(nl, np.int64),
                                  on.copy(), served.copy(), feeder, v0)
-    t = supply_tree(feeder, on, sw)
+    t = supply_tree(feeder, on, sw, open_branches)
     n_on = len(t.on_idx)
     # injections per energized bus (rows of M): loads minus capacitor kvar
     p = np.zeros(n_on)

@@ -39,8 +39,7 @@ class FeederArrays:
         self.t2 = np.array([b.tap_pu ** 2 for b in feeder.branches], float)
         rating = np.array([b.rating_kva for b in feeder.branches], float)
         self.inv_rating = np.where(np.isfinite(rating) & (rating > 0), 1.0 / rating, 0.0)
-        self.is_switch = np.array([b.kind == "switch" for b in feeder.branches], bool)
-        self.switch_branch = np.flatnonzero(self.is_switch)
+        self.switch_branch = feeder.topology.switch_branch  # switch branches and load-break switches on lines
         self.source = feeder.bus_index[feeder.source_bus]
         self.load_bus = np.array([feeder.bus_index[ld.bus] for ld in feeder.loads], np.int64)
         self.load_p = np.array([ld.kw for ld in feeder.loads], float) / S_BASE_KVA
@@ -91,9 +90,12 @@ def feeder_arrays(feeder) -> FeederArrays:
     return d
 
 
-def _build_tree(feeder, d: FeederArrays, on: np.ndarray, switch_closed: np.ndarray) -> SupplyTree:
+def _build_tree(feeder, d: FeederArrays, on: np.ndarray, switch_closed: np.ndarray,
+                open_branches: np.ndarray | None = None) -> SupplyTree:
     closed = np.ones(d.nl, bool)
     closed[d.switch_branch] = switch_closed
+    if open_branches is not None:
+        closed[open_branches] = False
     ends = d.ends
     live = closed & on[ends[:, 0]] & on[ends[:, 1]]
     ids = np.flatnonzero(live)
@@ -144,19 +146,27 @@ def _build_tree(feeder, d: FeederArrays, on: np.ndarray, switch_closed: np.ndarr
     return SupplyTree(on.copy(), used, kids, par, direction, M, order, load_row, T, coef, d.r[used], d.x[used])
 
 
-def supply_tree(feeder, bus_energized: np.ndarray, switch_closed: np.ndarray) -> SupplyTree:
+def supply_tree(feeder, bus_energized: np.ndarray, switch_closed: np.ndarray,
+                open_branches: np.ndarray | None = None) -> SupplyTree:
     """The (cached) supply tree of ``feeder`` for an energized-bus mask and switch states.
+
+    ``open_branches``: further branches that are open (blown fuses).
 
     Raises:
         NonRadialError: the energized closed network is not a tree.
     """
     d, on, switch_closed = feeder_arrays(feeder), np.asarray(bus_energized, bool), np.asarray(switch_closed, bool)
     key = on.tobytes() + b"|" + switch_closed.tobytes()
+    if open_branches is not None and len(open_branches):
+        open_branches = np.asarray(open_branches, np.int64)
+        key += b"|" + open_branches.tobytes()
+    else:
+        open_branches = None
     t = d.trees.get(key)
     if t is not None:
         d.trees.move_to_end(key)
         return t
-    t = _build_tree(feeder, d, on, switch_closed)
+    t = _build_tree(feeder, d, on, switch_closed, open_branches)
     d.trees[key] = t
     d.tree_bytes += t.nbytes
     while len(d.trees) > 1 and (d.tree_bytes > CACHE_MAX_BYTES or len(d.trees) > CACHE_MAX):

@@ -28,12 +28,14 @@ from dataclasses import dataclass
 from typing import Iterable, Mapping
 
 import numpy as np
-from scipy.sparse.csgraph import connected_components
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, shortest_path
 
 __all__ = ["Topology", "EnergizedState", "energized"]
 
 PROTECTIVE = ("breaker", "recloser", "fuse")
+#: device kinds a crew (or SCADA) operates open/closed: switch branches and load-break switches on lines
+OPERABLE = ("switch",)
 
 
 @dataclass(frozen=True)
@@ -59,18 +61,26 @@ class Topology:
     def __init__(self, feeder):
         self.feeder = feeder
         nb, comps = feeder.n_buses, feeder.components
-        prot = {d.branch: d.kind for d in feeder.protection}
-        kinds = []
-        dev_branch = []
+        prot = {d.branch: d for d in feeder.protection}
+        kinds, dev_branch, names, remote, nopen = [], [], [], [], []
         for k, br in enumerate(feeder.branches):
+            d = prot.get(br.name)
             if br.kind == "switch":
                 dev_branch.append(k)
                 kinds.append("switch")
-            elif br.name in prot:
+                names.append(br.name)
+                remote.append(bool(d.remote) if d is not None else False)
+                nopen.append(br.normally_open)
+            elif d is not None:
                 dev_branch.append(k)
-                kinds.append(prot[br.name])
+                kinds.append(d.kind)
+                names.append(d.name)
+                remote.append(bool(d.remote))
+                nopen.append(bool(d.normally_open))
         self.device_branch = np.array(dev_branch, dtype=np.int64)
         self.device_kind = tuple(kinds)
+        self.device_names = tuple(names)
+        self.device_remote = np.array(remote, dtype=bool)
         self.device_protective = np.array([k in PROTECTIVE for k in kinds], dtype=bool)
         is_dev = np.zeros(feeder.n_branches, bool)
         is_dev[self.device_branch] = True
@@ -83,17 +93,23 @@ class Topology:
         self.source_section = int(labels[feeder.bus_index[feeder.source_bus]])
         self.device_sections = np.stack([labels[ends[self.device_branch, 0]], labels[ends[self.device_branch, 1]]],
                                         axis=1) if len(dev_branch) else np.zeros((0, 2), np.int64)
-        # switches in feeder order; device index of each
-        self.switch_branch = np.array([k for k, br in enumerate(feeder.branches) if br.kind == "switch"], np.int64)
-        self.switch_names = tuple(feeder.branches[k].name for k in self.switch_branch)
-        self.switch_device = np.array([dev_branch.index(k) for k in self.switch_branch], np.int64)
-        self.normal_switch_closed = np.array([not feeder.branches[k].normally_open for k in self.switch_branch], bool)
+        # operable switches (switch branches and load-break switches on lines) in feeder order
+        self.switch_device = np.array([d for d, kd in enumerate(kinds) if kd in OPERABLE], np.int64)
+        self.switch_branch = self.device_branch[self.switch_device] if len(self.switch_device) else np.zeros(0, np.int64)
+        self.switch_names = tuple(names[d] for d in self.switch_device)
+        self.switch_remote = self.device_remote[self.switch_device] if len(self.switch_device) else np.zeros(0, bool)
+        self.normal_switch_closed = np.array([not nopen[d] for d in self.switch_device], bool)
+        # fuses (a blown fuse is an open device until a crew re-fuses it)
+        self.fuse_device = np.array([d for d, kd in enumerate(kinds) if kd == "fuse"], np.int64)
+        self.fuse_names = tuple(names[d] for d in self.fuse_device)
+        self.fuse_branch = self.device_branch[self.fuse_device] if len(self.fuse_device) else np.zeros(0, np.int64)
         # components -> sections
         self.comp_is_service = comps.branch < 0
         sec = labels[comps.bus]
         self.comp_section = np.where(self.comp_is_service, -1, sec).astype(np.int64)
         self.comp_switch = np.full(comps.n, -1, np.int64)
-        sw_of_branch = {int(k): s for s, k in enumerate(self.switch_branch)}
+        sw_of_branch = {int(k): s for s, k in enumerate(self.switch_branch)
+                        if feeder.branches[int(k)].kind == "switch"}  # a switch branch's own component
         for c in range(comps.n):
             if comps.branch[c] in sw_of_branch:
                 self.comp_switch[c] = sw_of_branch[int(comps.branch[c])]
@@ -110,24 +126,43 @@ class Topology:
             self._sec_adj[a].append((d, int(b)))
             self._sec_adj[b].append((d, int(a)))
         self._reach_cache: dict[bytes, tuple[np.ndarray, np.ndarray, list[int]]] = {}
+        # per section: its buses' line length (patrols) and a head bus (the one nearest the source)
+        length = np.zeros(self.n_sections)
+        for k, br in enumerate(feeder.branches):
+            if not is_dev[k] and br.kind == "line":
+                length[labels[ends[k, 0]]] += br.length_km
+        self.section_length_km = length
+        depth = _bus_depths(feeder)
+        head = np.full(self.n_sections, -1, np.int64)
+        for b in np.argsort(depth, kind="stable"):
+            if head[labels[b]] < 0:
+                head[labels[b]] = b
+        self.section_head_bus = head
+        self.section_n_components = np.bincount(np.maximum(self.comp_section, 0)[self.comp_section >= 0],
+                                                minlength=self.n_sections)
 
     # ----------------------------------------------------------------- reachability
-    def _device_closed(self, switch_closed: np.ndarray) -> np.ndarray:
+    def _device_closed(self, switch_closed: np.ndarray, blown: np.ndarray | None = None) -> np.ndarray:
         closed = np.ones(len(self.device_branch), bool)
         closed[self.switch_device] = switch_closed
+        if blown is not None and len(self.fuse_device):
+            closed[self.fuse_device] = ~np.asarray(blown, bool)
         return closed
 
-    def reach(self, switch_closed: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[int]]:
-        """Sections reached from the source through closed devices.
+    def reach(self, switch_closed: np.ndarray, blown: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, list[int]]:
+        """Sections reached from the source through closed devices (blown fuses are open).
 
         Returns ``(reached, parent_device, order)``: a bool per section, the device through which
         each reached section is fed (-1 for the source section and unreached ones) and the BFS order.
         """
-        key = np.asarray(switch_closed, bool).tobytes()
+        switch_closed = np.asarray(switch_closed, bool)
+        key = switch_closed.tobytes() if blown is None else switch_closed.tobytes() + b"|" + np.asarray(
+            blown, bool).tobytes()
         hit = self._reach_cache.get(key)
         if hit is not None:
             return hit
-        closed = self._device_closed(np.asarray(switch_closed, bool))
+        closed = self._device_closed(switch_closed, blown)
         reached = np.zeros(self.n_sections, bool)
         parent = np.full(self.n_sections, -1, np.int64)
         order = [self.source_section]
@@ -146,33 +181,55 @@ class Topology:
             self._reach_cache[key] = out
         return out
 
+    def _child_of(self, d: int, parent: np.ndarray) -> int:
+        """The section fed through device ``d`` (the one whose parent device is ``d``)."""
+        a, b = self.device_sections[d]
+        return int(b) if parent[b] == d else int(a)
+
     def _parent_section(self, s: int, parent: np.ndarray) -> int:
         d = parent[s]
         a, b = self.device_sections[d]
         return int(a if b == s else b)
 
-    def energized_sections(self, faulted_sections: Iterable[int], switch_closed: np.ndarray) -> np.ndarray:
-        """Energized flag per section given the faulted sections (step 3 of the module docstring)."""
-        reached, parent, order = self.reach(switch_closed)
-        tripped_below: set[int] = set()  # sections whose feeding protective device tripped
-        dead_all = False
-        for s in set(int(x) for x in faulted_sections):
+    def trips(self, faulted_sections: Iterable[int], switch_closed: np.ndarray,
+              blown: np.ndarray | None = None) -> dict[int, list[int]]:
+        """The protective devices that trip on the reached faults: ``{device: [faulted sections]}``.
+
+        Device ``-1`` stands for a fault in the source section (nothing upstream can clear it:
+        the whole feeder is out).
+        """
+        reached, parent, _ = self.reach(switch_closed, blown)
+        out: dict[int, list[int]] = {}
+        for s in sorted(set(int(x) for x in faulted_sections)):
             if not reached[s]:
                 continue
             cur = s
             while True:
-                d = parent[cur]
-                if d < 0:  # fault in the source section: the whole feeder is out
-                    dead_all = True
-                    break
-                if self.device_protective[d]:
-                    tripped_below.add(cur)
+                d = int(parent[cur])
+                if d < 0 or self.device_protective[d]:
+                    out.setdefault(d, []).append(s)
                     break
                 cur = self._parent_section(cur, parent)
-            if dead_all:
-                break
-        if dead_all:
+        return out
+
+    def device_down_section(self, d: int, switch_closed: np.ndarray, blown: np.ndarray | None = None) -> int:
+        """The section a device feeds in this configuration (its far side from the source)."""
+        a, b = self.device_sections[d]
+        reached, parent, _ = self.reach(switch_closed, blown)
+        if reached[a] and not reached[b]:
+            return int(b)
+        if reached[b] and not reached[a]:
+            return int(a)
+        return int(b) if parent[b] == d else int(a)
+
+    def energized_sections(self, faulted_sections: Iterable[int], switch_closed: np.ndarray,
+                           blown: np.ndarray | None = None) -> np.ndarray:
+        """Energized flag per section given the faulted sections (step 3 of the module docstring)."""
+        reached, parent, order = self.reach(switch_closed, blown)
+        tr = self.trips(faulted_sections, switch_closed, blown)
+        if -1 in tr:  # fault in the source section: the whole feeder is out
             return np.zeros(self.n_sections, bool)
+        tripped_below = {self._child_of(d, parent) for d in tr}  # sections whose feeding device tripped
         energ = reached.copy()
         if tripped_below:
             for s in order:  # BFS order: parents come before children
@@ -186,10 +243,11 @@ class Topology:
         sec = self.comp_section[np.asarray(damaged, bool) & ~self.comp_is_service]
         return np.unique(sec)
 
-    def state(self, damaged: np.ndarray, switch_closed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(bus_energized, load_served)`` masks for a damage mask over components."""
+    def state(self, damaged: np.ndarray, switch_closed: np.ndarray,
+              blown: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(bus_energized, load_served)`` masks for a damage mask over components (blown fuses open)."""
         damaged = np.asarray(damaged, bool)
-        sec_on = self.energized_sections(self.faulted_sections(damaged), switch_closed)
+        sec_on = self.energized_sections(self.faulted_sections(damaged), switch_closed, blown)
         bus_on = sec_on[self.bus_section]
         served = bus_on[self.load_bus].copy()
         has_svc = self.load_service_comp >= 0
@@ -200,14 +258,14 @@ class Topology:
         """Total kW of the loads flagged in ``load_served`` (feeder load order)."""
         return float(self.load_kw[load_served].sum())
 
-    def served_kw(self, damaged: np.ndarray, switch_closed: np.ndarray) -> float:
-        """kW served under ``damaged`` with the given switch states."""
-        return self.kw_of(self.state(damaged, switch_closed)[1])
+    def served_kw(self, damaged: np.ndarray, switch_closed: np.ndarray, blown: np.ndarray | None = None) -> float:
+        """kW served under ``damaged`` with the given switch states (and blown fuses)."""
+        return self.kw_of(self.state(damaged, switch_closed, blown)[1])
 
     # ----------------------------------------------------------------- switching
-    def closing_keeps_radial(self, switch_closed: np.ndarray, s: int) -> bool:
+    def closing_keeps_radial(self, switch_closed: np.ndarray, s: int, blown: np.ndarray | None = None) -> bool:
         """Whether closing switch ``s`` keeps every closed-device path a tree (no loop)."""
-        closed = self._device_closed(np.asarray(switch_closed, bool))
+        closed = self._device_closed(np.asarray(switch_closed, bool), blown)
         a, b = self.device_sections[self.switch_device[s]]
         seen = {int(a)}
         queue = deque([int(a)])
@@ -221,9 +279,9 @@ class Topology:
                     queue.append(t)
         return True
 
-    def is_radial(self, switch_closed: np.ndarray) -> bool:
+    def is_radial(self, switch_closed: np.ndarray, blown: np.ndarray | None = None) -> bool:
         """Whether the closed-device section graph is a forest."""
-        closed = self._device_closed(np.asarray(switch_closed, bool))
+        closed = self._device_closed(np.asarray(switch_closed, bool), blown)
         e = self.device_sections[closed]
         n = self.n_sections
         if len(e) == 0:
@@ -266,6 +324,15 @@ class Topology:
             else:
                 mask[int(item)] = True
         return mask
+
+
+def _bus_depths(feeder) -> np.ndarray:
+    """Hops from the source over all branches (open ones included), per bus."""
+    nb = feeder.n_buses
+    ends = feeder.branch_ends
+    adj = sp.csr_matrix((np.ones(2 * len(ends)), (np.r_[ends[:, 0], ends[:, 1]], np.r_[ends[:, 1], ends[:, 0]])),
+                        shape=(nb, nb))
+    return shortest_path(adj, unweighted=True, indices=feeder.bus_index[feeder.source_bus])
 
 
 def energized(feeder, damaged=None, switch_states=None) -> EnergizedState:

@@ -50,7 +50,7 @@ def test_service_transformer_drops_only_its_load():
 
 
 def test_switch_isolation_restores_upstream_123():
-    f = load_feeder("ieee123")
+    f = load_feeder("ieee123", protection="published")
     # a fault on a main-line pole below Sw2 (13-152 -> 52 ...) trips the breaker: all out
     line = next(b.name for b in f.branches if b.from_bus == "152" and b.kind == "line")  # 152-52
     pole = next(n for n in f.components.names if n.startswith(f"pole:{line}:"))
@@ -87,3 +87,25 @@ def test_energized_accepts_masks_and_rejects_bad_names():
         energized(f, ["pole:nope"])
     with pytest.raises(KeyError, match="unknown switch"):
         energized(f, None, {"SwX": True})
+
+
+def test_midline_recloser_keeps_the_upstream_part_lit_123():
+    """Sectionalizing scheme: the same fault below 152 trips recloser R1 (on 152-52), not the breaker: the
+    1515 kW not below R1 stay served (3490 - 1975 kW below R1 in the normal state)."""
+    f = load_feeder("ieee123")
+    line = next(b.name for b in f.branches if b.from_bus == "152" and b.kind == "line")
+    pole = next(n for n in f.components.names if n.startswith(f"pole:{line}:"))
+    e = energized(f, [pole])
+    assert e.served_kw == pytest.approx(3490.0 - 1975.0)
+    assert "13" in e.buses and "152" in e.buses and "52" not in e.buses
+    t = f.topology
+    tr = t.trips(t.faulted_sections(t.damage_mask([pole])), t.normal_switch_closed)
+    assert [t.device_names[d] for d in tr] == ["R1"]
+
+
+def test_published_protection_is_the_0_2_scheme():
+    pub, full = load_feeder("ieee13", protection="published"), load_feeder("ieee13")
+    assert pub.topology.switch_names == ("671692",) and len(pub.topology.fuse_names) == 5
+    assert set(full.topology.switch_names) == {"671692", "D_632633", "D_670671"}
+    assert "R1" in full.topology.device_names and "R1" not in pub.topology.device_names
+    assert pub.components.names == full.components.names  # devices add no components
