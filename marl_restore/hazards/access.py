@@ -36,6 +36,17 @@ CLOSURE_DEPTH_BETA = 0.25
 #: Tree-blocked clearance time: lognormal median (h) and log-sd.
 TREE_CLEAR_MEDIAN_H = 12.0
 TREE_CLEAR_SIGMA_LN = 0.8
+#: on-site work of a tree crew reopening a tree-blocked segment, lognormal median (h) and log-sd (A:
+#: one or two trees cut and moved; no source with a number found)
+ROAD_CREW_CLEAR_MEDIAN_H = 1.5
+ROAD_CREW_CLEAR_SIGMA_LN = 0.5
+#: tree fall onto spans: the share of trees failing at a gust, Hou & Muraleetharan 2023 (0.12 at 40,
+#: 0.26 at 50, 0.46 at 60 m/s; lognormal fit 60 / 0.28, parameters.md section 1)
+TREE_FALL_V50_MPS = 60.0
+TREE_FALL_BETA = 0.28
+#: a tree crew clearing a span before the line crew rebuilds it, lognormal median (h) and log-sd (A)
+SPAN_CLEAR_MEDIAN_H = 2.0
+SPAN_CLEAR_SIGMA_LN = 0.5
 
 
 def road_closure_probability(gust_mps, depth_m, road_class, wind_scale: float = 1.0) -> np.ndarray:

@@ -18,7 +18,7 @@ __all__ = ["handbuilt_scenario"]
 def handbuilt_scenario(feeder, damage: dict | None = None, *, confirm: dict | None = None, estimate_h: float = 1.0,
                        horizon_h: float = DEFAULT_HORIZON_H, closures: dict | None = None, load_multiplier=None,
                        rho0: float = 1.0, shift_h: float = DEFAULT_SHIFT_H, family: str = "hurricane",
-                       seed: int = 0) -> Scenario:
+                       seed: int = 0, clearing: dict | None = None, road_clearing: dict | None = None) -> Scenario:
     """A scenario with exactly the given damage.
 
     Args:
@@ -32,6 +32,8 @@ def handbuilt_scenario(feeder, damage: dict | None = None, *, confirm: dict | No
         rho0: travel-time inflation (constant: it eases to 1 only after ``RhoSchedule``'s end).
         shift_h: recorded with the scenario (repair durations are taken as given).
         family, seed: labels recorded with the scenario.
+        clearing: ``{component: clearing hours}``: damaged spans with a tree on them.
+        road_clearing: ``{road segment: crew clearing hours}``: closed segments a tree crew can reopen.
     """
     comps = feeder.components
     idx = {nm: i for i, nm in enumerate(comps.names)}
@@ -61,6 +63,12 @@ def handbuilt_scenario(feeder, damage: dict | None = None, *, confirm: dict | No
     if load_multiplier is None:
         load_multiplier = np.ones(int(np.ceil(horizon_h)) + 1)
     est = np.full(len(CLASS_TABLE), float(estimate_h))
+    needs, clear_h = np.zeros(n, bool), np.full(n, np.nan)
+    for c, h in (clearing or {}).items():
+        needs[index(c)], clear_h[index(c)] = True, float(h)
+    road_ok, road_h = np.zeros(ne, bool), np.full(ne, np.nan)
+    for e, h in (road_clearing or {}).items():
+        road_ok[e], road_h[e] = True, float(h)
     return Scenario(feeder.name, family, seed, HazardParams(), np.zeros(n), np.zeros(n), damaged.astype(float),
                     damaged, conf, rep, est, closed, close_h, reopen_h, RhoSchedule(rho0=rho0),
-                    np.asarray(load_multiplier, float), 0.0, shift_h, horizon_h)
+                    np.asarray(load_multiplier, float), 0.0, shift_h, horizon_h, needs, clear_h, road_ok, road_h)

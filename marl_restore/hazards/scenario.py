@@ -25,9 +25,11 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from ..grid.components import CLASS_TABLE
+from ..grid.components import CLASS_NAMES, CLASS_TABLE
 from ..grid.loader import load_feeder
-from .access import RhoSchedule, road_closure_probability, sample_road_closures
+from .access import (CLOSURE_DEPTH_M, ROAD_CREW_CLEAR_MEDIAN_H, ROAD_CREW_CLEAR_SIGMA_LN, SPAN_CLEAR_MEDIAN_H,
+                     SPAN_CLEAR_SIGMA_LN, TREE_FALL_BETA, TREE_FALL_V50_MPS, RhoSchedule, road_closure_probability,
+                     sample_road_closures)
 from .copula import sample_correlated_bernoulli
 from .discovery import DiscoveryRate, clear_time_h, sample_arrival_times
 from .families import CATEGORY_DP_HPA, FAMILIES, family_spec
@@ -100,7 +102,10 @@ class Scenario:
     ``repair_estimate_h`` (what agents see). Per road segment: ``road_closed``, ``road_close_h``,
     ``road_reopen_h`` (inf = stays closed within the horizon; 0/0 for open segments).
     ``rho`` is the travel inflation schedule and ``load_multiplier`` the hourly load profile
-    (unserved kW at hour ``k`` counts as ``kw * load_multiplier[k]``).
+    (unserved kW at hour ``k`` counts as ``kw * load_multiplier[k]``). ``needs_clearing``: damaged
+    spans with a tree on them (a tree crew clears it, taking ``clear_h``, before a line crew can
+    rebuild); ``road_clearable``: closed segments blocked by trees, not water (a tree crew reopens
+    one in ``road_clear_h`` on site).
     """
 
     feeder_name: str
@@ -122,9 +127,18 @@ class Scenario:
     clock_h0: float
     shift_h: float
     horizon_h: float
+    needs_clearing: np.ndarray | None = None
+    clear_h: np.ndarray | None = None
+    road_clearable: np.ndarray | None = None
+    road_clear_h: np.ndarray | None = None
     _arrays: tuple[str, ...] = field(default=(), repr=False)
 
     def __post_init__(self):
+        n, ne = len(self.damaged), len(self.road_closed)
+        for name, size, fill in (("needs_clearing", n, False), ("clear_h", n, np.nan), ("road_clearable", ne, False),
+                                 ("road_clear_h", ne, np.nan)):
+            if getattr(self, name) is None:  # a scenario without trees on spans or crew-clearable roads
+                object.__setattr__(self, name, np.full(size, fill, dtype=type(fill) if isinstance(fill, bool) else float))
         names = []
         for f in fields(self):
             v = getattr(self, f.name)
@@ -217,8 +231,8 @@ def sample_scenario(feeder, family: str, seed: int, *, horizon_h: float = DEFAUL
     if not 0.0 <= known_share <= 1.0:
         raise ValueError(f"known_share must be in [0, 1], got {known_share!r}")
 
-    rng_storm, rng_flood, rng_copula, rng_roads, rng_disc, rng_repair, rng_rho, rng_load = (
-        np.random.default_rng(s) for s in _seed_sequence(feeder.name, family, int(seed)).spawn(8))
+    rng_storm, rng_flood, rng_copula, rng_roads, rng_disc, rng_repair, rng_rho, rng_load, rng_tree = (
+        np.random.default_rng(s) for s in _seed_sequence(feeder.name, family, int(seed)).spawn(9))
     comps, roads = feeder.components, feeder.roads
     n_c = comps.n
     sites = np.vstack([comps.xy_km, roads.midpoints_km])
@@ -299,7 +313,18 @@ def sample_scenario(feeder, family: str, seed: int, *, horizon_h: float = DEFAUL
     rho = RhoSchedule(rho0=float(rng_rho.uniform(*spec.rho0)), t_end_h=float(rng_rho.uniform(*spec.rho_end_h)))
     load = _load_profile(rng_load, clock_h0, horizon_h)
 
+    # 6. trees on damaged spans (a tree crew clears before the rebuild) and crew-clearable roads -----------
+    overhead = comps.cls == CLASS_NAMES.index("pole")
+    p_tree = lognormal_fragility(gust[:n_c], TREE_FALL_V50_MPS, TREE_FALL_BETA)
+    u = rng_tree.random(n_c)
+    needs_clearing = damaged & overhead & (u < p_tree)
+    clear_h = np.where(needs_clearing, SPAN_CLEAR_MEDIAN_H * np.exp(SPAN_CLEAR_SIGMA_LN * rng_tree.normal(size=n_c)),
+                       np.nan)
+    road_clearable = closed & (depth[n_c:] < CLOSURE_DEPTH_M) & spec.wind  # tree-blocked (a wind storm), not flooded
+    road_clear_h = np.where(road_clearable, ROAD_CREW_CLEAR_MEDIAN_H * np.exp(
+        ROAD_CREW_CLEAR_SIGMA_LN * rng_tree.normal(size=len(q))), np.nan)
+
     return Scenario(feeder.name, family, int(seed), HazardParams(**hz), gust[:n_c], depth[:n_c], p, damaged,
                     confirm, repair, estimate, closed, np.where(closed, close_h, 0.0), reopen, rho, load, clock_h0,
-                    float(shift_h), float(horizon_h))
+                    float(shift_h), float(horizon_h), needs_clearing, clear_h, road_clearable, road_clear_h)
 
