@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
+from ..grid.feeder import PROTECTION_SCHEMES
 from ..hazards.families import MIXED_FAMILIES, check_family, check_split
 from ..sim.config import SimConfig
 
@@ -53,7 +54,11 @@ class EnvConfig:
         split: seed split the scenarios of ``reset(seed=...)`` come from.
         reward: reward weights.
         sim: simulator settings: the crews (``sim.n_crews`` is the number of agents), work rules,
-            replanning, limits, illegal-action handling.
+            replanning, limits, illegal-action handling (``SimConfig.preset("paper")`` for the
+            paper's rules).
+        protection: the feeder's devices: ``"sectionalizing"`` (published plus the added reclosers,
+            fuses and load-break switches), ``"published"`` (the 0.2 model), or None (the feeder's
+            ``protection`` setting).
     """
 
     feeder: str = "ieee13"
@@ -61,6 +66,7 @@ class EnvConfig:
     split: str = "train"
     reward: RewardWeights = field(default_factory=RewardWeights)
     sim: SimConfig = field(default_factory=SimConfig)
+    protection: str | None = None
 
     @property
     def n_crews(self) -> int:
@@ -76,6 +82,8 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.reward = {self.reward!r}: must be a RewardWeights")
         if not isinstance(self.sim, SimConfig):
             raise ValueError(f"EnvConfig.sim = {self.sim!r}: must be a SimConfig")
+        if self.protection is not None and self.protection not in PROTECTION_SCHEMES:
+            raise ValueError(f"EnvConfig.protection = {self.protection!r}: choose one of {', '.join(PROTECTION_SCHEMES)}")
         self.reward.validate()
         self.sim.validate()
         return self

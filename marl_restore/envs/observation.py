@@ -1,25 +1,35 @@
 """Observations, the critic's global state and the static graph of the environment.
 
 Per agent (crew ``k``) the observation is ``{"observation": {...}, "action_mask": int8}`` with
-fixed-shape float32 arrays (feature order in ``FEATURES``):
+fixed-shape float32 arrays; ``FEATURES`` names every column of every block (``COLUMNS`` indexes
+them by name):
 
-* ``bus`` (n_buses, 4): energized, nominal load (MW), critical, source.
-* ``component`` (n_components, 9 + n_classes): the paper's component features -- damage flag
-  as known, estimated repair time (h / 12), access-aware travel time from this crew (h / 10;
-  10 where unreachable), reachable, marginal restoration value (MW restored by repairing it
-  alone now), critical (its repair can restore a critical load) -- plus claimed by another
-  crew, claimed by this crew, load blocked behind it (MW) and the class one-hot.
-* ``road`` (n_road_nodes, 3): x, y (/ territory), crews at the node (/ K).
-* ``road_edge`` (n_road_segments, 3): open, length (km), arterial.
-* ``switch`` (n_switches, 7): closed, operable now, claimed, travel time from this crew (h / 10),
-  MW served gained by operating it now under the known damage (its critical part), and the gain
-  of opening it and then closing a tie into the isolated part (two-step lookahead).
-* ``crew`` (K, 21): x, y (/ territory), status one-hot (7), repair skills per class, remaining
-  shift (h / 12), on shift, this crew, time to the end of the current task (h / 12), due now.
+* ``bus`` (n_buses, .): energized, nominal load (MW), critical, source.
+* ``component`` (n_components, .): the paper's component features -- damage flag as known,
+  estimated repair time (h / 12), access-aware travel time from this crew (h / 10; 10 where
+  unreachable), reachable, marginal restoration value (MW restored by repairing it alone now),
+  critical (its repair can restore a critical load) -- plus claimed by another crew, claimed by
+  this crew, the dark load its section feeds (MW: its own and every section below it), the
+  section's restorable MW shared among its known faults,
+  a tree on it still to clear, crews on it (share of the maximum), whether its true remaining
+  work is known (a crew has been on site) and that work (else the estimate; h / 12), the class
+  one-hot.
+* ``road`` (n_road_nodes, .): x, y (/ territory), crews at the node (/ K).
+* ``road_edge`` (n_road_segments, .): open, length (km), arterial, closed by trees (a tree crew
+  can reopen it), claimed.
+* ``switch`` (n_switches, .): closed, operable now, claimed, travel time from this crew (h / 10;
+  0 for SCADA), MW served gained by operating it now under the known damage (its critical part),
+  the gain of opening it and then closing a tie into the isolated part (two-step lookahead), remote.
+* ``fuse`` (n_fuses, .): blown, re-fusable now, claimed, travel time, MW (critical MW) re-fusing restores.
+* ``section`` (n_sections, .): energized, lit under the known damage, known damage (/ n_components),
+  patrolled, line length (km), load (MW), travel time to its head, claimed for a patrol.
+* ``crew`` (K, .): x, y (/ territory), status one-hot, repair skills per class, type one-hot
+  (line, tree, assess), remaining shift (h / 12), on shift, this crew, time to the end of the
+  current task (h / 12), due now, arrived.
 * ``crew_node`` (K,): road node index of each crew (for crew-at-road edges).
-* ``global`` (11,): t / horizon, unserved share, unserved MW, critical loads out (share),
+* ``global`` (.,): t / horizon, unserved share, unserved MW, critical loads out (share),
   known unrepaired damage (/ n_components), tickets confirmed (/ n_components), rho_t,
-  sin and cos of the local clock, daylight, crews due (/ K).
+  sin and cos of the local clock, daylight, crews due (/ K), crews on shift (/ K).
 
 ``state()`` (critic only) adds privileged information: true damage, true repair durations and
 every crew's features, flattened into one float32 vector.
@@ -32,6 +42,7 @@ from gymnasium import spaces
 
 from ..grid.components import CLASS_TABLE
 from ..sim.crews import CrewStatus
+from ..sim.fleet import TYPE_NAMES
 
 __all__ = ["ObservationBuilder", "FEATURES", "COLUMNS", "Columns", "TRAVEL_SCALE_H", "SHIFT_SCALE_H",
            "UNREACHABLE_TRAVEL"]
@@ -40,14 +51,20 @@ N_CLS = len(CLASS_TABLE)
 FEATURES = {
     "bus": ("energized", "load_mw", "critical", "source"),
     "component": ("known_damaged", "est_repair_12h", "travel_10h", "reachable", "value_mw", "critical",
-                  "claimed_other", "claimed_self", "blocked_mw") + tuple(f"cls_{c.name}" for c in CLASS_TABLE),
+                  "claimed_other", "claimed_self", "blocked_mw", "section_gain_mw", "needs_clearing", "crews_on",
+                  "work_known", "work_left_12h") + tuple(f"cls_{c.name}" for c in CLASS_TABLE),
     "road": ("x", "y", "crews"),
-    "road_edge": ("open", "length_km", "arterial"),
-    "switch": ("closed", "operable", "claimed", "travel_10h", "gain_mw", "gain_critical_mw", "gain_two_step_mw"),
+    "road_edge": ("open", "length_km", "arterial", "clearable", "claimed"),
+    "switch": ("closed", "operable", "claimed", "travel_10h", "gain_mw", "gain_critical_mw", "gain_two_step_mw",
+               "remote"),
+    "fuse": ("blown", "refusable", "claimed", "travel_10h", "gain_mw", "gain_critical_mw"),
+    "section": ("energized", "expected_energized", "known_damage", "patrolled", "length_km", "load_mw",
+                "travel_10h", "claimed"),
     "crew": ("x", "y") + tuple(f"status_{s.name.lower()}" for s in CrewStatus) + tuple(
-        f"skill_{c.name}" for c in CLASS_TABLE) + ("remaining_shift_12h", "on_shift", "self", "task_left_12h", "due"),
+        f"skill_{c.name}" for c in CLASS_TABLE) + tuple(f"type_{t}" for t in TYPE_NAMES)
+            + ("remaining_shift_12h", "on_shift", "self", "task_left_12h", "due", "arrived"),
     "global": ("t_frac", "unserved_share", "unserved_mw", "crit_out_share", "known_damage_share", "tickets_share",
-               "rho", "clock_sin", "clock_cos", "daylight", "due_share"),
+               "rho", "clock_sin", "clock_cos", "daylight", "due_share", "on_shift_share"),
 }
 #: travel times are given in units of this many hours (the ``*_10h`` features)
 TRAVEL_SCALE_H = 10.0
@@ -89,8 +106,8 @@ class Columns:
 #: per-block column indices (writers and readers of observations use names, not positions)
 COLUMNS = {block: Columns(names) for block, names in FEATURES.items()}
 BUS, COMP, CREW, SW, GLOB = (COLUMNS[b] for b in ("bus", "component", "crew", "switch", "global"))
-ROAD, EDGE = COLUMNS["road"], COLUMNS["road_edge"]
-_CLS, _SKILL, _STATUS = COMP.prefix("cls_"), CREW.prefix("skill_"), CREW.prefix("status_")
+ROAD, EDGE, FUSE, SEC = COLUMNS["road"], COLUMNS["road_edge"], COLUMNS["fuse"], COLUMNS["section"]
+_CLS, _SKILL, _STATUS, _TYPE = COMP.prefix("cls_"), CREW.prefix("skill_"), CREW.prefix("status_"), CREW.prefix("type_")
 
 
 class ObservationBuilder:
@@ -110,6 +127,8 @@ class ObservationBuilder:
             "road": (roads.n_nodes, len(FEATURES["road"])),
             "road_edge": (roads.n_edges, len(FEATURES["road_edge"])),
             "switch": (sim.layout.n_switches, len(FEATURES["switch"])),
+            "fuse": (sim.layout.n_fuses, len(FEATURES["fuse"])),
+            "section": (sim.layout.n_sections, len(FEATURES["section"])),
             "crew": (K, len(FEATURES["crew"])),
             "crew_node": (K,),
             "global": (len(FEATURES["global"]),),
@@ -132,9 +151,12 @@ class ObservationBuilder:
         self.edge_static[:, EDGE.length_km] = roads.length_km
         self.edge_static[:, EDGE.arterial] = roads.road_class == 0
         self.skills = sim.skills.astype(np.float32)
+        self.types = np.eye(len(TYPE_NAMES), dtype=np.float32)[sim.fleet.type_index]
+        self.section_static = np.zeros(self.shapes["section"], np.float32)
+        self.section_static[:, SEC.length_km] = topo.section_length_km
+        self.section_static[:, SEC.load_mw] = topo.section_load_kw / 1000.0
         self.n_crit = max(1, int(f.topology.load_critical.sum()))
         self.n_c = max(1, n_c)
-        self._blocked_mw = None
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, n_actions: int) -> spaces.Dict:
@@ -145,7 +167,7 @@ class ObservationBuilder:
     def state_size(self) -> int:
         n_c = self.shapes["component"][0]
         return (int(np.prod(self.shapes["bus"])) + n_c * 4 + int(np.prod(self.shapes["crew"]))
-                + self.shapes["switch"][0] * 2 + self.shapes["global"][0])
+                + self.shapes["switch"][0] * 2 + self.shapes["fuse"][0] + self.shapes["global"][0])
 
     # ------------------------------------------------------------------ shared pieces
     def crew_nodes(self) -> np.ndarray:
@@ -161,12 +183,14 @@ class ObservationBuilder:
         out[:, [CREW.x, CREW.y]] = sim.roads.xy_km[nodes] / self.across
         out[np.arange(K), _STATUS.start + sim.status] = 1.0
         out[:, _SKILL] = self.skills
+        out[:, _TYPE] = self.types
+        out[:, CREW.arrived] = sim.fleet.arrival_h <= sim.t
         rem = np.where(sim.on_shift, np.maximum(sim.shift_end_h - sim.t, 0.0), 0.0)
         out[:, CREW.remaining_shift_12h] = rem / SHIFT_SCALE_H
         out[:, CREW.on_shift] = sim.on_shift
         if k_self is not None:
             out[k_self, CREW.self] = 1.0
-        busy = np.isin(sim.status, (CrewStatus.TRAVEL, CrewStatus.REPAIR, CrewStatus.SWITCHING, CrewStatus.RETURNING))
+        busy = (sim.status != CrewStatus.IDLE) & (sim.status != CrewStatus.OFF) & (sim.status != CrewStatus.BREAK)
         out[:, CREW.task_left_12h] = np.where(busy, np.maximum(sim.task_end_h - sim.t, 0.0), 0.0) / SHIFT_SCALE_H
         due = sim.due_crews()
         if due:
@@ -195,6 +219,7 @@ class ObservationBuilder:
         g[GLOB.clock_cos] = np.cos(2 * np.pi * clock / 24.0)
         g[GLOB.daylight] = float(7.0 <= clock < 19.0)
         g[GLOB.due_share] = len(sim.due_crews()) / sim.K
+        g[GLOB.on_shift_share] = float(sim.on_shift.sum()) / sim.K
         return g
 
     # ------------------------------------------------------------------ observation
@@ -214,28 +239,58 @@ class ObservationBuilder:
         comp[:, COMP.reachable] = reach
         comp[:, COMP.value_mw] = net.marginal_value_kw() / 1000.0
         comp[:, COMP.critical] = self.comp_critical
-        claim = sim.comp_claim
-        comp[:, COMP.claimed_other] = (claim >= 0) & (claim != k)
-        comp[:, COMP.claimed_self] = claim == k
-        if self._blocked_mw is None:
-            self._blocked_mw = net.blocked_kw() / 1000.0
-        comp[:, COMP.blocked_mw] = self._blocked_mw
+        work = sim.work
+        n_claims = np.fromiter((len(c) for c in work.repair_claims), np.float32, comps.n)
+        mine = np.fromiter((k in c for c in work.repair_claims), bool, comps.n)
+        comp[:, COMP.claimed_other] = np.minimum(n_claims - mine, 1.0) + (work.clear_claim >= 0) * (work.clear_claim != k)
+        comp[:, COMP.claimed_self] = mine | (work.clear_claim == k)
+        comp[:, COMP.blocked_mw] = net.blocked_kw() / 1000.0
+        comp[:, COMP.section_gain_mw] = net.section_gain_kw() / 1000.0
+        comp[:, COMP.needs_clearing] = net.known & (work.clear_left_h > 0)
+        comp[:, COMP.crews_on] = np.fromiter((len(c) for c in work.repair_crews), np.float32, comps.n) / max(
+            sim.config.max_crews_per_job, 1)
+        started = ~np.isnan(work.repair_left_h) & net.damaged
+        comp[:, COMP.work_known] = started
+        comp[:, COMP.work_left_12h] = np.where(started, np.nan_to_num(work.repair_left_h), comp[:, COMP.est_repair_12h]
+                                               * SHIFT_SCALE_H) / SHIFT_SCALE_H
         comp[:, _CLS] = self.cls_onehot
         road = self.road_static.copy()
         nodes = self.crew_nodes()
         np.add.at(road[:, ROAD.crews], nodes, 1.0 / sim.K)
         edge = self.edge_static.copy()
         edge[:, EDGE.open] = sim.router.open
+        edge[:, EDGE.clearable] = sim.road_clearable & ~sim.router.open
+        edge[:, EDGE.claimed] = ~work.free("clear_road")
         sw = np.zeros(self.shapes["switch"], np.float32)
         if L.n_switches:
             sw[:, SW.closed] = net.switch_closed
             sw[:, SW.operable] = net.switch_toggle_feasible()
-            sw[:, SW.claimed] = sim.switch_claim >= 0
-            t_sw = t_comp[sim.switch_comp]
+            sw[:, SW.claimed] = ~work.free("switch")
+            t_sw = np.where(sim.switch_remote, 0.0, sim.switch_travel_h(k))
             sw[:, SW.travel_10h] = np.where(np.isfinite(t_sw), t_sw / TRAVEL_SCALE_H, UNREACHABLE_TRAVEL)
             sw[:, [SW.gain_mw, SW.gain_critical_mw, SW.gain_two_step_mw]] = net.switch_gain_kw() / 1000.0
-        obs = {"bus": bus, "component": comp, "road": road, "road_edge": edge, "switch": sw,
-               "crew": self._crew_block(k, nodes), "crew_node": nodes.astype(np.float32), "global": self._global()}
+            sw[:, SW.remote] = sim.switch_remote
+        fuse = np.zeros(self.shapes["fuse"], np.float32)
+        if L.n_fuses:
+            fuse[:, FUSE.blown] = net.blown
+            fuse[:, FUSE.refusable] = net.fuse_refusable()
+            fuse[:, FUSE.claimed] = ~work.free("refuse")
+            t_f = sim.fuse_travel_h(k)
+            fuse[:, FUSE.travel_10h] = np.where(np.isfinite(t_f), t_f / TRAVEL_SCALE_H, UNREACHABLE_TRAVEL)
+            fuse[:, [FUSE.gain_mw, FUSE.gain_critical_mw]] = net.fuse_gain_kw() / 1000.0
+        sec = self.section_static.copy()
+        topo = self.feeder.topology
+        sec[:, SEC.energized] = net.sections_on()
+        sec[:, SEC.expected_energized] = net.expected_on()
+        sec[:, SEC.known_damage] = np.bincount(topo.comp_section[net.known & (topo.comp_section >= 0)],
+                                               minlength=topo.n_sections) / self.n_c
+        sec[:, SEC.patrolled] = sim.patrolled
+        t_p = sim.section_travel_h(k)
+        sec[:, SEC.travel_10h] = np.where(np.isfinite(t_p), t_p / TRAVEL_SCALE_H, UNREACHABLE_TRAVEL)
+        sec[:, SEC.claimed] = ~work.free("patrol")
+        obs = {"bus": bus, "component": comp, "road": road, "road_edge": edge, "switch": sw, "fuse": fuse,
+               "section": sec, "crew": self._crew_block(k, nodes), "crew_node": nodes.astype(np.float32),
+               "global": self._global()}
         return {"observation": obs, "action_mask": sim.mask(k)}
 
     def state(self) -> np.ndarray:
@@ -248,8 +303,9 @@ class ObservationBuilder:
         sw = np.zeros((sim.layout.n_switches, 2), np.float32)
         if sim.layout.n_switches:
             sw[:, 0] = net.switch_closed
-            sw[:, 1] = sim.switch_claim >= 0
-        parts = [bus.ravel(), comp.astype(np.float32).ravel(), self._crew_block(None).ravel(), sw.ravel(),
+            sw[:, 1] = ~sim.work.free("switch")
+        blown = net.blown.astype(np.float32)
+        parts = [bus.ravel(), comp.astype(np.float32).ravel(), self._crew_block(None).ravel(), sw.ravel(), blown,
                  self._global()]
         return np.concatenate(parts).astype(np.float32)
 
@@ -275,7 +331,10 @@ class ObservationBuilder:
         cr = np.stack([np.arange(comps.n), roads.component_node]).astype(np.int64)
         e = roads.edges.T
         rr = np.concatenate([e, e[::-1]], axis=1).astype(np.int64)
-        sw_comp = self.sim.switch_comp
-        sc = np.stack([np.arange(len(sw_comp)), sw_comp]).astype(np.int64)
+        topo = f.topology
+        sc = np.stack([np.arange(len(topo.switch_comp)), topo.switch_comp]).astype(np.int64)
+        fc = np.stack([np.arange(len(topo.fuse_comp)), topo.fuse_comp]).astype(np.int64)
+        pb = np.stack([np.arange(topo.n_sections), topo.section_head_bus]).astype(np.int64)
         return {("bus", "feeder", "bus"): bb.astype(np.int64), ("component", "on", "bus"): cb,
-                ("component", "at", "road"): cr, ("road", "segment", "road"): rr, ("switch", "is", "component"): sc}
+                ("component", "at", "road"): cr, ("road", "segment", "road"): rr, ("switch", "is", "component"): sc,
+                ("fuse", "is", "component"): fc, ("section", "at", "bus"): pb}

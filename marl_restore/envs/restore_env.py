@@ -93,7 +93,7 @@ class RestorationEnv(AECEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
-        self.feeder = load_feeder(self.config.feeder)
+        self.feeder = load_feeder(self.config.feeder, protection=self.config.protection)
         self.sim = Simulator(self.feeder, self.config.sim)
         self.layout = self.sim.layout
         self.builder = ObservationBuilder(self.sim)

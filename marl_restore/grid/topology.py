@@ -113,6 +113,16 @@ class Topology:
         for c in range(comps.n):
             if comps.branch[c] in sw_of_branch:
                 self.comp_switch[c] = sw_of_branch[int(comps.branch[c])]
+        # the component that stands for a device (where crews go, whose node the model reads): a switch
+        # branch's own switch component, else the first component on the device's branch
+        first_on_branch: dict[int, int] = {}
+        for c in range(comps.n):
+            if comps.branch[c] >= 0:
+                first_on_branch.setdefault(int(comps.branch[c]), c)
+        own = {int(s): c for c, s in enumerate(self.comp_switch) if s >= 0}
+        self.switch_comp = np.array([own.get(s, first_on_branch.get(int(b), -1))
+                                     for s, b in enumerate(self.switch_branch)], np.int64)
+        self.fuse_comp = np.array([first_on_branch.get(int(b), -1) for b in self.fuse_branch], np.int64)
         # loads
         self.load_bus = np.array([feeder.bus_index[ld.bus] for ld in feeder.loads], np.int64)
         self.load_kw = np.array([ld.kw for ld in feeder.loads], float)
@@ -129,8 +139,8 @@ class Topology:
         # per section: its buses' line length (patrols) and a head bus (the one nearest the source)
         length = np.zeros(self.n_sections)
         for k, br in enumerate(feeder.branches):
-            if not is_dev[k] and br.kind == "line":
-                length[labels[ends[k, 0]]] += br.length_km
+            if br.kind == "line":  # a device's line belongs to the section below it, as its components do
+                length[labels[ends[k, 1]]] += br.length_km
         self.section_length_km = length
         depth = _bus_depths(feeder)
         head = np.full(self.n_sections, -1, np.int64)
@@ -181,12 +191,23 @@ class Topology:
             self._reach_cache[key] = out
         return out
 
-    def _child_of(self, d: int, parent: np.ndarray) -> int:
+    def subtrees(self, switch_closed: np.ndarray, blown: np.ndarray | None = None) -> dict[int, np.ndarray]:
+        """Per reached section: the mask of the sections it feeds (itself included) in this configuration."""
+        reached, parent, order = self.reach(switch_closed, blown)
+        out = {s: np.zeros(self.n_sections, bool) for s in order}
+        for s in order:
+            out[s][s] = True
+        for s in reversed(order):
+            if parent[s] >= 0:
+                out[self.parent_section(s, parent)] |= out[s]
+        return out
+
+    def child_of(self, d: int, parent: np.ndarray) -> int:
         """The section fed through device ``d`` (the one whose parent device is ``d``)."""
         a, b = self.device_sections[d]
         return int(b) if parent[b] == d else int(a)
 
-    def _parent_section(self, s: int, parent: np.ndarray) -> int:
+    def parent_section(self, s: int, parent: np.ndarray) -> int:
         d = parent[s]
         a, b = self.device_sections[d]
         return int(a if b == s else b)
@@ -209,7 +230,7 @@ class Topology:
                 if d < 0 or self.device_protective[d]:
                     out.setdefault(d, []).append(s)
                     break
-                cur = self._parent_section(cur, parent)
+                cur = self.parent_section(cur, parent)
         return out
 
     def device_down_section(self, d: int, switch_closed: np.ndarray, blown: np.ndarray | None = None) -> int:
@@ -229,13 +250,13 @@ class Topology:
         tr = self.trips(faulted_sections, switch_closed, blown)
         if -1 in tr:  # fault in the source section: the whole feeder is out
             return np.zeros(self.n_sections, bool)
-        tripped_below = {self._child_of(d, parent) for d in tr}  # sections whose feeding device tripped
+        tripped_below = {self.child_of(d, parent) for d in tr}  # sections whose feeding device tripped
         energ = reached.copy()
         if tripped_below:
             for s in order:  # BFS order: parents come before children
                 if s in tripped_below:
                     energ[s] = False
-                elif parent[s] >= 0 and not energ[self._parent_section(s, parent)]:
+                elif parent[s] >= 0 and not energ[self.parent_section(s, parent)]:
                     energ[s] = False
         return energ
 

@@ -76,6 +76,7 @@ def env_info(env) -> dict:
         "n_crews": len(u.possible_agents),
         "n_components": u.layout.n_components,
         "n_switches": u.layout.n_switches,
+        "layout": u.layout,
         "hold": u.layout.hold,
         "ret": u.layout.ret,
         "graph_edges": u.graph_edges(),
@@ -85,6 +86,10 @@ def env_info(env) -> dict:
         "component_road_node": u.feeder.roads.component_node,
         "territory_across_km": u.feeder.settings.territory_across_km,
         "switch_op_h": u.sim.config.switch_op_h,
+        "remote_op_h": u.sim.config.remote_op_h,
+        "refuse_h": u.sim.config.refuse_h,
+        "patrol_speed_kmph": u.sim.config.patrol_speed_kmph,
+        "join_factor": u.sim.config.join_factor,
     }
 
 

@@ -7,62 +7,101 @@ from enum import IntEnum
 
 import numpy as np
 
-__all__ = ["CrewStatus", "TaskKind", "ActionLayout", "Trip"]
+__all__ = ["CrewStatus", "TaskKind", "ActionLayout", "ACTION_KINDS", "Trip"]
 
 
 class CrewStatus(IntEnum):
     IDLE = 0
-    TRAVEL = 1  # driving to a repair or a switch
-    REPAIR = 2
-    SWITCHING = 3
+    TRAVEL = 1  # driving to a job
+    REPAIR = 2  # rebuilding a component (alone or with a second crew)
+    SWITCHING = 3  # operating a switch (on site, or by SCADA)
     BREAK = 4
-    OFF = 5  # resting between shifts
+    OFF = 5  # resting between shifts (or not arrived yet)
     RETURNING = 6  # driving to the home depot
+    CLEARING = 7  # a tree crew cutting a tree off a span or a road
+    PATROLLING = 8  # driving a section's lines to find its damage
+    REFUSING = 9  # replacing a blown fuse
 
 
 class TaskKind(IntEnum):
     NONE = 0
-    REPAIR = 1
+    REPAIR = 1  # a component: repair (line crews, alone or joining) or clear its tree (tree crews)
     SWITCH = 2
     RETURN = 3
+    REFUSE = 4
+    PATROL = 5
+    CLEAR_ROAD = 6
+
+
+#: the action kinds of the layout, in order
+ACTION_KINDS = ("repair", "switch", "refuse", "patrol", "clear_road", "hold", "return")
 
 
 @dataclass(frozen=True)
 class ActionLayout:
     """The fixed action index layout of a feeder.
 
-    ``[0, n_components)``: repair component ``c``; ``[n_components, n_components + n_switches)``:
-    operate switch ``s`` (toggle); then ``HOLD`` and ``RETURN``.
+    In order: ``repair`` component ``c`` (for a line crew: repair it, or join the crew on it; for a
+    tree crew: clear the tree off it), ``switch`` ``s`` (toggle), ``refuse`` fuse ``f``, ``patrol``
+    section ``p``, ``clear_road`` segment ``e`` (tree crews), then ``HOLD`` and ``RETURN``. Kinds
+    the rules of a run do not use are always masked.
     """
 
     n_components: int
     n_switches: int
+    n_fuses: int = 0
+    n_sections: int = 0
+    n_roads: int = 0
+
+    @property
+    def sizes(self) -> tuple[int, ...]:
+        return (self.n_components, self.n_switches, self.n_fuses, self.n_sections, self.n_roads, 1, 1)
+
+    @property
+    def offsets(self) -> tuple[int, ...]:
+        out, o = [], 0
+        for n in self.sizes:
+            out.append(o)
+            o += n
+        return tuple(out)
+
+    def block(self, kind: str) -> slice:
+        """The index range of one action kind (``"repair"``, ``"switch"``, ...)."""
+        i = ACTION_KINDS.index(kind)
+        o = self.offsets[i]
+        return slice(o, o + self.sizes[i])
 
     @property
     def n_actions(self) -> int:
-        return self.n_components + self.n_switches + 2
+        return sum(self.sizes)
 
     @property
     def hold(self) -> int:
-        return self.n_components + self.n_switches
+        return self.offsets[5]
 
     @property
     def ret(self) -> int:
         return self.hold + 1
 
     def switch_action(self, s: int) -> int:
-        return self.n_components + s
+        return self.offsets[1] + s
 
-    def decode(self, a: int) -> tuple[TaskKind | str, int]:
-        """``("repair", c)``, ``("switch", s)``, ``("hold", -1)`` or ``("return", -1)``."""
+    def action(self, kind: str, i: int = 0) -> int:
+        """The index of action ``i`` of ``kind`` (``action("patrol", 3)``)."""
+        k = ACTION_KINDS.index(kind)
+        if not 0 <= i < self.sizes[k]:
+            raise ValueError(f"{kind} {i} is outside [0, {self.sizes[k]})")
+        return self.offsets[k] + i
+
+    def decode(self, a: int) -> tuple[str, int]:
+        """``(kind, i)``: ``("repair", c)``, ``("switch", s)``, ..., ``("hold", -1)`` or ``("return", -1)``."""
         a = int(a)
         if not 0 <= a < self.n_actions:
             raise ValueError(f"action {a} is outside [0, {self.n_actions})")
-        if a < self.n_components:
-            return "repair", a
-        if a < self.hold:
-            return "switch", a - self.n_components
-        return ("hold", -1) if a == self.hold else ("return", -1)
+        for kind, o, n in zip(ACTION_KINDS, self.offsets, self.sizes):
+            if a < o + n:
+                return (kind, a - o) if kind not in ("hold", "return") else (kind, -1)
+        raise AssertionError("unreachable")
 
 
 @dataclass

@@ -13,11 +13,12 @@ import itertools
 from dataclasses import dataclass
 from enum import IntEnum
 
-__all__ = ["EventKind", "Event", "EventQueue"]
+__all__ = ["EventKind", "Event", "EventQueue", "PRIORITY"]
 
 
 class EventKind(IntEnum):
-    """Event types; the value is the priority among events at the same time (lower first)."""
+    """Event types; the value is the priority among events at the same time (lower first), except
+    where :data:`PRIORITY` says otherwise."""
 
     ROAD_REOPENED = 0
     ROAD_CLOSED = 1
@@ -30,6 +31,11 @@ class EventKind(IntEnum):
     BREAK_START = 8
     TICKET = 9
     HORIZON = 10
+    WORK_END = 11  # a clearing, patrol or re-fuse finished (ordered after the repairs: PRIORITY)
+
+
+#: order of events at the same time, lower first (the value of the kind unless listed)
+PRIORITY = {EventKind.WORK_END: 2.5}  # after the repairs, before the switch operations
 
 
 @dataclass(frozen=True)
@@ -51,7 +57,7 @@ class EventQueue:
     def push(self, event: Event) -> None:
         if not event.t_h == event.t_h:  # NaN guard
             raise ValueError(f"event time is NaN: {event}")
-        heapq.heappush(self._heap, (event.t_h, int(event.kind), next(self._seq), event))
+        heapq.heappush(self._heap, (event.t_h, PRIORITY.get(event.kind, int(event.kind)), next(self._seq), event))
 
     def peek_time(self) -> float:
         return self._heap[0][0] if self._heap else float("inf")

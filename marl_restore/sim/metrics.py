@@ -65,6 +65,11 @@ class EpisodeMetrics:
     violations: int = 0
     reroutes: int = 0
     switch_ops: int = 0
+    patrols: int = 0
+    refuses: int = 0
+    joins: int = 0
+    clearings: int = 0
+    found: dict = field(default_factory=dict)  # damage found other than by tickets: {"patrol": n, "trip": n}
     decision_times: set = field(default_factory=set)
     repairs: list = field(default_factory=list)
 
@@ -124,6 +129,10 @@ class EpisodeMetrics:
             "violations": self.violations,
             "reroutes": self.reroutes,
             "switch_ops": self.switch_ops,
+            "patrols": self.patrols,
+            "refuses": self.refuses,
+            "joins": self.joins,
+            "clearings": self.clearings,
             "repairs": len(self.repairs),
             "hours": self.t_end_h,
         }

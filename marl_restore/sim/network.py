@@ -1,9 +1,14 @@
-"""Network state of an episode: damage, switch states, energization and switching rules.
+"""Network state of an episode: damage, switch and fuse states, energization and switching rules.
 
 Physics uses the *true* damage (an undiscovered fault still trips its protection). Anything a
 crew or a policy sees uses the *known* damage only: the marginal restoration value of a repair
-and the switching rules (an operator cannot check a fault nobody has reported; closing into
-one simply trips protection again, which the stateless energization model captures).
+and the switching rules (an operator cannot check a fault nobody has reported).
+
+With ``fuse_latch`` a fuse that blows stays open until a crew re-fuses it; breakers and
+reclosers are stateless (the dispatcher recloses them by SCADA as soon as their fault is
+repaired or isolated). With ``reveal_on_energize``, an operation that should light a section
+under the known damage but trips on an unknown fault reports that fault at once (the tickets of
+:meth:`NetworkState.changed`).
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ from ..grid.powerflow import within_limits
 __all__ = ["NetworkState", "limits_ok"]
 
 
-def limits_ok(feeder, switch_closed, load_served, bus_energized, limits) -> bool:
+def limits_ok(feeder, switch_closed, load_served, bus_energized, limits, open_branches=None) -> bool:
     """LinDistFlow limits of the energized part only (de-energized capacitors inject nothing).
 
     A network with at most the source bus energized carries no flow: only the source voltage counts
@@ -23,43 +28,71 @@ def limits_ok(feeder, switch_closed, load_served, bus_energized, limits) -> bool
     """
     if int(np.sum(bus_energized)) <= 1:
         return limits.v_min_pu <= limits.source_v_pu <= limits.v_max_pu
-    return within_limits(feeder, switch_closed, load_served, limits, bus_energized=bus_energized)
+    return within_limits(feeder, switch_closed, load_served, limits, bus_energized=bus_energized,
+                         open_branches=open_branches)
 
 
 class NetworkState:
-    def __init__(self, feeder, limits):
+    """Damage (true and known), switch states, blown fuses and the crews' work sites of one episode.
+
+    Args:
+        feeder: the feeder.
+        limits: LinDistFlow limits of the switching rules.
+        fuse_latch: blown fuses stay open until re-fused.
+        switch_rules: ``"v2"`` or ``"paper"`` (see :class:`~marl_restore.sim.SimConfig`).
+        reveal: operations that trip on unknown faults report them.
+    """
+
+    def __init__(self, feeder, limits, fuse_latch: bool = False, switch_rules: str = "paper", reveal: bool = False):
         self.feeder = feeder
         self.topo = feeder.topology
         self.limits = limits
+        self.fuse_latch = fuse_latch
+        self.switch_rules = switch_rules
+        self.reveal = reveal
         n = feeder.components.n
         self.damaged = np.zeros(n, bool)
         self.known = np.zeros(n, bool)
         self.switch_closed = self.topo.normal_switch_closed.copy()
-        self.working = np.zeros(self.topo.n_sections, np.int64)  # crews repairing in each section
+        self.blown = np.zeros(len(self.topo.fuse_device), bool)
+        self.working = np.zeros(self.topo.n_sections, np.int64)  # crews working in each section
         self.version = 0
         self._state = None
-        self._value_cache: tuple[int, np.ndarray] | None = None
-        self._switch_cache: tuple[int, np.ndarray] | None = None
-        self._isolated_cache: tuple[int, np.ndarray] | None = None
-        self._gain_cache: tuple[int, np.ndarray] | None = None
+        self._cache: dict[str, tuple[int, object]] = {}
         self.total_kw = float(self.topo.load_kw.sum())
 
     def reset(self, damaged: np.ndarray, known: np.ndarray) -> None:
         self.damaged = np.asarray(damaged, bool).copy()
         self.known = np.asarray(known, bool) & self.damaged
         self.switch_closed = self.topo.normal_switch_closed.copy()
+        self.blown[:] = False
         self.working[:] = 0
         self._touch()
+        if self.fuse_latch:
+            self._latch()  # the storm blows the fuses upstream of their laterals' faults
+        self._commit()
 
     def _touch(self) -> None:
         self.version += 1
         self._state = None
 
+    def _cached(self, name: str, fn):
+        hit = self._cache.get(name)
+        if hit is not None and hit[0] == self.version:
+            return hit[1]
+        out = fn()
+        self._cache[name] = (self.version, out)
+        return out
+
+    @property
+    def _blown(self):
+        return self.blown if self.fuse_latch else None
+
     # ------------------------------------------------------------------ true physics
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """``(bus_energized, load_served)`` under the true damage."""
         if self._state is None:
-            self._state = self.topo.state(self.damaged, self.switch_closed)
+            self._state = self.topo.state(self.damaged, self.switch_closed, self._blown)
         return self._state
 
     @property
@@ -67,30 +100,113 @@ class NetworkState:
         return self.topo.kw_of(self.state()[1])
 
     def section_energized(self, sections: np.ndarray) -> np.ndarray:
-        bus_on = self.state()[0]
-        sec_on = np.zeros(self.topo.n_sections, bool)
-        sec_on[self.topo.bus_section[bus_on]] = True
-        return sec_on[sections]
+        return self.sections_on()[sections]
+
+    def sections_on(self) -> np.ndarray:
+        """Energized flag per section (true damage)."""
+        def f():
+            bus_on = self.state()[0]
+            sec_on = np.zeros(self.topo.n_sections, bool)
+            sec_on[self.topo.bus_section[bus_on]] = True
+            return sec_on
+        return self._cached("sections_on", f)
+
+    def expected_on(self) -> np.ndarray:
+        """Energized flag per section under the *known* damage (what the operator expects lit)."""
+        return self._cached("expected_on", lambda: self.topo.energized_sections(
+            self.topo.faulted_sections(self.known), self.switch_closed, self._blown))
 
     def component_isolated(self) -> np.ndarray:
         """Per component: its section is de-energized (service transformers: always isolated).
 
         Cached per network version: every mask asks for it.
         """
-        if self._isolated_cache is not None and self._isolated_cache[0] == self.version:
-            return self._isolated_cache[1]
-        sec = self.topo.comp_section
-        out = np.ones(len(sec), bool)
-        inner = sec >= 0
-        out[inner] = ~self.section_energized(sec[inner])
-        self._isolated_cache = (self.version, out)
-        return out
+        def f():
+            sec = self.topo.comp_section
+            out = np.ones(len(sec), bool)
+            inner = sec >= 0
+            out[inner] = ~self.section_energized(sec[inner])
+            return out
+        return self._cached("isolated", f)
+
+    def blown_fuse_branches(self) -> np.ndarray:
+        """Branch indices of the blown fuses (open for power flow)."""
+        return self.topo.fuse_branch[self.blown] if self.fuse_latch else np.zeros(0, np.int64)
 
     # ------------------------------------------------------------------ changes
+    def _latch(self) -> None:
+        """Blow every fuse that trips on a reached fault (until none does)."""
+        if not len(self.blown):
+            return
+        topo = self.topo
+        fuse_of_device = {int(d): f for f, d in enumerate(topo.fuse_device)}
+        while True:
+            trips = topo.trips(topo.faulted_sections(self.damaged), self.switch_closed, self.blown)
+            new = [fuse_of_device[d] for d in trips if d in fuse_of_device and not self.blown[fuse_of_device[d]]]
+            if not new:
+                return
+            self.blown[new] = True
+            self._touch()
+
+    def changed(self) -> list[int]:
+        """Settle after an operation (blow fuses onto faults) and return the unknown faults it revealed.
+
+        An unknown fault is revealed when the operation should have lit a section under the known
+        damage, but the section stays dark because that fault trips its protection.
+        """
+        before = self._cache.get("expected_on_committed")
+        self._touch()
+        if self.fuse_latch:
+            trips_before = self.blown.copy()
+            self._latch()
+            newly_blown = self.blown & ~trips_before
+        else:
+            newly_blown = np.zeros(len(self.blown), bool)
+        revealed: list[int] = []
+        if self.reveal and before is not None:
+            revealed = self._revealed(before[1], newly_blown)
+        self._commit()
+        return revealed
+
+    def _commit(self) -> None:
+        self._cache["expected_on_committed"] = (self.version, self.expected_on().copy())
+
+    def _revealed(self, expected_before: np.ndarray, newly_blown: np.ndarray) -> list[int]:
+        topo = self.topo
+        unknown = self.damaged & ~self.known
+        if not unknown.any():
+            return []
+        # what the operator expected lit after the operation, had the fuses that just blew held
+        blown_then = self.blown & ~newly_blown if self.fuse_latch else None
+        expect = topo.energized_sections(topo.faulted_sections(self.known), self.switch_closed, blown_then)
+        surprise = expect & ~expected_before & ~self.sections_on()
+        if not surprise.any():
+            return []
+        trips = topo.trips(topo.faulted_sections(self.damaged), self.switch_closed, blown_then)
+        parent = topo.reach(self.switch_closed, blown_then)[1]
+        below = topo.subtrees(self.switch_closed, blown_then)
+        out = set()
+        for d, secs in trips.items():
+            region = np.ones(topo.n_sections, bool) if d < 0 else below[topo.child_of(d, parent)]
+            if (region & surprise).any():
+                for s in secs:
+                    out.update(np.flatnonzero(unknown & (topo.comp_section == s)).tolist())
+        return sorted(out)
+
     def confirm(self, c: int) -> None:
         if self.damaged[c] and not self.known[c]:
             self.known[c] = True
             self._touch()
+            self._commit()
+
+    def confirm_section(self, sec: int) -> list[int]:
+        """A patrol: every damaged component of section ``sec`` becomes known; returns the new ones."""
+        new = np.flatnonzero(self.damaged & ~self.known & (self.topo.comp_section == sec))
+        if len(new):
+            self.known[new] = True
+            self._touch()
+            self._commit()
+        return new.tolist()
 
     def repair(self, c: int) -> None:
         self.damaged[c] = False
@@ -99,6 +215,10 @@ class NetworkState:
 
     def set_switch(self, s: int, closed: bool) -> None:
         self.switch_closed[s] = closed
+        self._touch()
+
+    def refuse(self, f: int) -> None:
+        self.blown[f] = False
         self._touch()
 
     def start_work(self, c: int) -> None:
@@ -114,43 +234,75 @@ class NetworkState:
             self._touch()
 
     # ------------------------------------------------------------------ what crews see
+    def _known_state(self, switch_closed: np.ndarray, blown=None) -> tuple[np.ndarray, np.ndarray]:
+        return self.topo.state(self.known, switch_closed, self._blown if blown is None else blown)
+
     def marginal_value_kw(self) -> np.ndarray:
         """kW that repairing each known-damaged component alone would restore now (known damage)."""
-        if self._value_cache is not None and self._value_cache[0] == self.version:
-            return self._value_cache[1]
-        topo = self.topo
-        n = len(self.known)
-        out = np.zeros(n)
-        known = self.known
-        bus_on, base_served = topo.state(known, self.switch_closed)
-        base_kw = topo.kw_of(base_served)
-        svc = topo.comp_is_service
-        # service transformers: their bus's load, if the bus is energized under the known damage
-        idx_svc = np.flatnonzero(known & svc)
-        if len(idx_svc):
-            load_of_bus = np.bincount(topo.load_bus, weights=topo.load_kw, minlength=self.feeder.n_buses)
-            buses = self.feeder.components.bus[idx_svc]
-            out[idx_svc] = np.where(bus_on[buses], load_of_bus[buses], 0.0)
-        # in-line components: only the sole known fault of a section can restore anything alone
-        inline = np.flatnonzero(known & ~svc)
-        if len(inline):
-            secs = topo.comp_section[inline]
-            uniq, counts = np.unique(secs, return_counts=True)
-            single = set(uniq[counts == 1].tolist())
-            for c in inline:
-                if topo.comp_section[c] in single:
-                    trial = known.copy()
-                    trial[c] = False
-                    out[c] = topo.served_kw(trial, self.switch_closed) - base_kw
-        self._value_cache = (self.version, out)
-        return out
+        def f():
+            topo = self.topo
+            out = np.zeros(len(self.known))
+            known = self.known
+            bus_on, base_served = self._known_state(self.switch_closed)
+            base_kw = topo.kw_of(base_served)
+            svc = topo.comp_is_service
+            # service transformers: their bus's load, if the bus is energized under the known damage
+            idx_svc = np.flatnonzero(known & svc)
+            if len(idx_svc):
+                load_of_bus = np.bincount(topo.load_bus, weights=topo.load_kw, minlength=self.feeder.n_buses)
+                buses = self.feeder.components.bus[idx_svc]
+                out[idx_svc] = np.where(bus_on[buses], load_of_bus[buses], 0.0)
+            # in-line components: only the sole known fault of a section can restore anything alone
+            inline = np.flatnonzero(known & ~svc)
+            if len(inline):
+                secs = topo.comp_section[inline]
+                uniq, counts = np.unique(secs, return_counts=True)
+                single = set(uniq[counts == 1].tolist())
+                for c in inline:
+                    if topo.comp_section[c] in single:
+                        trial = known.copy()
+                        trial[c] = False
+                        out[c] = topo.served_kw(trial, self.switch_closed, self._blown) - base_kw
+            return out
+        return self._cached("value", f)
 
     def blocked_kw(self) -> np.ndarray:
-        """Per component: nominal load of its section (service transformers: their bus)."""
-        topo = self.topo
-        sec = topo.comp_section
-        load_of_bus = np.bincount(topo.load_bus, weights=topo.load_kw, minlength=self.feeder.n_buses)
-        return np.where(sec >= 0, topo.section_load_kw[np.maximum(sec, 0)], load_of_bus[self.feeder.components.bus])
+        """Per component: the unserved load its section feeds (its own and every section below it in
+        the present configuration; service transformers: their bus's load), what stays dark until
+        its section's faults are repaired or isolated. A fault in a 0 kW trunk section of the
+        breaker zone blocks the whole feeder below it."""
+        def f():
+            topo = self.topo
+            served = self.state()[1]
+            dark_kw = np.bincount(topo.bus_section[topo.load_bus], weights=topo.load_kw * ~served,
+                                  minlength=topo.n_sections)
+            below = topo.subtrees(self.switch_closed, self._blown)
+            sec_kw = np.array([float(dark_kw[below[s]].sum()) if s in below else float(dark_kw[s])
+                               for s in range(topo.n_sections)])
+            sec = topo.comp_section
+            load_of_bus = np.bincount(topo.load_bus, weights=topo.load_kw, minlength=self.feeder.n_buses)
+            return np.where(sec >= 0, sec_kw[np.maximum(sec, 0)], load_of_bus[self.feeder.components.bus])
+        return self._cached("blocked", f)
+
+    def section_gain_kw(self) -> np.ndarray:
+        """Per component: kW that repairing every known fault of its section would restore, shared
+        among those faults (service transformers: their own value). A fault in a 0 kW section
+        of the breaker zone blocks the whole feeder: this ranks it by that, not by the section's
+        own load."""
+        def f():
+            topo = self.topo
+            out = self.marginal_value_kw().copy()
+            inline = np.flatnonzero(self.known & ~topo.comp_is_service)
+            if not len(inline):
+                return out
+            base = topo.served_kw(self.known, self.switch_closed, self._blown)
+            for s in np.unique(topo.comp_section[inline]):
+                members = inline[topo.comp_section[inline] == s]
+                trial = self.known.copy()
+                trial[members] = False
+                out[members] = (topo.served_kw(trial, self.switch_closed, self._blown) - base) / len(members)
+            return out
+        return self._cached("section_gain", f)
 
     def _operator_faulted(self) -> set[int]:
         """Sections seen as faulted by the operator: known damage plus sections being worked on."""
@@ -164,51 +316,63 @@ class NetworkState:
         return out
 
     def switch_toggle_feasible(self) -> np.ndarray:
-        """Per switch: whether operating it (open <-> close) is allowed now.
+        """Per switch: whether operating it (open <-> close) is allowed now (see ``switch_rules``).
 
-        Opening a closed switch is always allowed (it isolates). Closing an open one requires that
-        the network stays radial, that it energizes no known-damaged or worked-on section, and that
-        LinDistFlow of the resulting configuration stays within the limits. A switch known to be
-        damaged cannot be operated.
+        ``paper``: opening a closed switch is always allowed; closing an open one requires that the
+        network stays radial, that it energizes no known-damaged or worked-on section, and that
+        LinDistFlow stays within limits. ``v2``: opening must not drop load served under the known
+        damage; closing must keep the network radial, light something new and darken nothing that
+        is lit under the known damage (so energizing up to a blown fuse is fine, closing into a
+        fault that would trip a recloser is not), energize no worked-on section, and stay within
+        the LinDistFlow limits. A switch known to be damaged cannot be operated.
         """
-        if self._switch_cache is not None and self._switch_cache[0] == self.version:
-            return self._switch_cache[1]
-        topo = self.topo
+        return self._cached("switch_ok", self._switch_feasible)
+
+    def _switch_feasible(self) -> np.ndarray:
         n_sw = len(self.switch_closed)
         ok = np.zeros(n_sw, bool)
         known_damaged_sw = self._switch_known_damaged()
         faulted = self._operator_faulted()
+        base_kw = self._known_served_kw(self.switch_closed)[0] if self.switch_rules == "v2" else 0.0
         for s in range(n_sw):
             if known_damaged_sw[s]:
                 continue
+            trial = self.switch_closed.copy()
+            trial[s] = not trial[s]
             if self.switch_closed[s]:
-                ok[s] = True
+                ok[s] = self.switch_rules == "paper" or self._known_served_kw(trial)[0] >= base_kw - 1e-9
                 continue
             if not self._closing_ok(self.switch_closed, s, faulted):
-                continue  # a loop, a known fault or nothing new would be energized
-            trial = self.switch_closed.copy()
-            trial[s] = True
-            bus_on, served = topo.state(self.known, trial)
-            ok[s] = limits_ok(self.feeder, trial, served, bus_on, self.limits)
-        self._switch_cache = (self.version, ok)
+                continue  # a loop, a known fault (or a trip) or nothing new would be energized
+            bus_on, served = self._known_state(trial)
+            ok[s] = limits_ok(self.feeder, trial, served, bus_on, self.limits, self.blown_fuse_branches())
         return ok
 
     def _known_served_kw(self, switch_closed: np.ndarray) -> tuple[float, float]:
         """(all, critical) kW served under the known damage with the given switch states."""
-        served = self.topo.state(self.known, switch_closed)[1]
+        served = self._known_state(switch_closed)[1]
         kw = self.topo.load_kw[served]
         return float(kw.sum()), float(kw[self.topo.load_critical[served]].sum())
 
     def _closing_ok(self, switch_closed: np.ndarray, s: int, faulted: set[int]) -> bool:
-        """Closing open switch ``s`` keeps the network radial and energizes no section seen as faulted."""
+        """Closing open switch ``s`` keeps the network radial and (paper) energizes no section seen as
+        faulted, or (v2) lights something new and darkens nothing lit, under the known damage."""
         topo = self.topo
-        if not topo.closing_keeps_radial(switch_closed, s):
+        if not topo.closing_keeps_radial(switch_closed, s, self._blown):
             return False
         trial = switch_closed.copy()
         trial[s] = True
-        reached = topo.reach(trial)[0]
-        newly = np.flatnonzero(reached & ~topo.reach(switch_closed)[0])
-        return len(newly) > 0 and not any(int(x) in faulted for x in newly)
+        if self.switch_rules == "paper":
+            reached = topo.reach(trial, self._blown)[0]
+            newly = np.flatnonzero(reached & ~topo.reach(switch_closed, self._blown)[0])
+            return len(newly) > 0 and not any(int(x) in faulted for x in newly)
+        known_f = topo.faulted_sections(self.known)
+        before = topo.energized_sections(known_f, switch_closed, self._blown)
+        after = topo.energized_sections(known_f, trial, self._blown)
+        newly = after & ~before
+        worked = np.zeros(topo.n_sections, bool)
+        worked[list(faulted - set(known_f.tolist()))] = True
+        return bool(newly.any()) and not (before & ~after).any() and not (newly & worked).any()
 
     def switch_gain_kw(self) -> np.ndarray:
         """Per switch: what operating it would gain under the known damage, shape (n_switches, 3).
@@ -219,33 +383,66 @@ class NetworkState:
         the limits), which is how a fault is isolated and its downstream back-fed. Infeasible
         toggles get 0. Cached per network version.
         """
-        if self._gain_cache is not None and self._gain_cache[0] == self.version:
-            return self._gain_cache[1]
+        return self._cached("switch_gain", self._switch_gain)
+
+    def _switch_gain(self) -> np.ndarray:
         n_sw = len(self.switch_closed)
         out = np.zeros((n_sw, 3))
-        if n_sw:
-            ok = self.switch_toggle_feasible()
-            base, base_crit = self._known_served_kw(self.switch_closed)
-            faulted = self._operator_faulted()
-            damaged_sw = self._switch_known_damaged()
-            for s in np.flatnonzero(ok):
-                trial = self.switch_closed.copy()
-                trial[s] = not trial[s]
-                kw, crit = self._known_served_kw(trial)
-                out[s, 0], out[s, 1] = kw - base, crit - base_crit
-                if not self.switch_closed[s]:
+        if not n_sw:
+            return out
+        ok = self.switch_toggle_feasible()
+        base, base_crit = self._known_served_kw(self.switch_closed)
+        faulted = self._operator_faulted()
+        damaged_sw = self._switch_known_damaged()
+        for s in np.flatnonzero(ok):
+            trial = self.switch_closed.copy()
+            trial[s] = not trial[s]
+            kw, crit = self._known_served_kw(trial)
+            out[s, 0], out[s, 1] = kw - base, crit - base_crit
+            if not self.switch_closed[s]:
+                continue
+            best = out[s, 0]
+            for t in np.flatnonzero(~trial):
+                if t == s or damaged_sw[t] or not self._closing_ok(trial, int(t), faulted):
                     continue
-                best = out[s, 0]
-                for t in np.flatnonzero(~trial):
-                    if t == s or damaged_sw[t] or not self._closing_ok(trial, int(t), faulted):
-                        continue
-                    trial2 = trial.copy()
-                    trial2[t] = True
-                    bus_on, served = self.topo.state(self.known, trial2)
-                    kw2 = self.topo.kw_of(served) - base
-                    if kw2 > best and limits_ok(self.feeder, trial2, served, bus_on, self.limits):
-                        best = kw2
-                out[s, 2] = best
-        self._gain_cache = (self.version, out)
+                trial2 = trial.copy()
+                trial2[t] = True
+                bus_on, served = self._known_state(trial2)
+                kw2 = self.topo.kw_of(served) - base
+                if kw2 > best and limits_ok(self.feeder, trial2, served, bus_on, self.limits,
+                                            self.blown_fuse_branches()):
+                    best = kw2
+            out[s, 2] = best
         return out
+
+    # ------------------------------------------------------------------ fuses
+    def fuse_refusable(self) -> np.ndarray:
+        """Per fuse: blown, and no known unrepaired fault would blow it again."""
+        def f():
+            out = np.zeros(len(self.blown), bool)
+            if not self.fuse_latch:
+                return out
+            topo = self.topo
+            known_f = topo.faulted_sections(self.known)
+            for fz in np.flatnonzero(self.blown):
+                trial = self.blown.copy()
+                trial[fz] = False
+                trips = topo.trips(known_f, self.switch_closed, trial)
+                out[fz] = int(topo.fuse_device[fz]) not in trips and -1 not in trips
+            return out
+        return self._cached("fuse_ok", f)
+
+    def fuse_gain_kw(self) -> np.ndarray:
+        """Per fuse: (kW, critical kW) served gained by re-fusing it now under the known damage."""
+        def f():
+            out = np.zeros((len(self.blown), 2))
+            base, base_crit = self._known_served_kw(self.switch_closed)
+            for fz in np.flatnonzero(self.fuse_refusable()):
+                trial = self.blown.copy()
+                trial[fz] = False
+                served = self._known_state(self.switch_closed, trial)[1]
+                kw = self.topo.load_kw[served]
+                out[fz] = (float(kw.sum()) - base, float(kw[self.topo.load_critical[served]].sum()) - base_crit)
+            return out
+        return self._cached("fuse_gain", f)
 

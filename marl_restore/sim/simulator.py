@@ -10,19 +10,27 @@ Protocol::
             sim.apply(k, a)                 # commits immediately (claims, dispatch)
         acc = sim.advance()                 # runs events until a crew is due; returns accruals
 
-``apply`` takes decisions for due crews one by one; a component claimed by an earlier crew is
-masked for the later ones. ``advance`` integrates ENS exactly between events and returns what
-accrued since the previous call (ENS, travel, idle crew-hours, critical loads restored).
+``apply`` takes decisions for due crews one by one; a job claimed by an earlier crew is masked
+for the later ones (a repair takes up to ``max_crews_per_job``). ``advance`` integrates ENS
+exactly between events and returns what accrued since the previous call (ENS, travel, idle
+crew-hours, critical loads restored).
+
+The pieces: :mod:`.config` (rules and presets), :mod:`.fleet` (who the crews are), :mod:`.jobs`
+(who works on what), :mod:`.masks` (feasibility), :mod:`.network` (energization and switching
+rules), :mod:`.routing` (roads), :mod:`.events` (the kernel's heap), :mod:`.metrics` (accounting).
+Events are handled through a table of one method per :class:`~.events.EventKind`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..grid.components import CLASS_TABLE
 from .config import SimConfig
 from .crews import ActionLayout, CrewStatus, TaskKind, Trip
 from .events import Event, EventKind, EventQueue
+from .fleet import Fleet
+from .jobs import WorkLedger
+from .masks import crew_mask
 from .metrics import Accrual, EpisodeMetrics
 from .network import NetworkState
 from .routing import Router
@@ -31,13 +39,16 @@ __all__ = ["Simulator"]
 
 #: events after which crews that chose HOLD while idle are asked again
 MATERIAL = {EventKind.TICKET, EventKind.REPAIR_END, EventKind.SWITCH_END, EventKind.ROAD_REOPENED,
-            EventKind.ROAD_CLOSED}
+            EventKind.ROAD_CLOSED, EventKind.WORK_END}
 # plain ints for the hot path (IntEnum attribute lookups cost ~1 us each)
-IDLE, TRAVEL, REPAIR, SWITCHING, BREAK, OFF, RETURNING = (int(s) for s in (
-    CrewStatus.IDLE, CrewStatus.TRAVEL, CrewStatus.REPAIR, CrewStatus.SWITCHING, CrewStatus.BREAK, CrewStatus.OFF,
-    CrewStatus.RETURNING))
+IDLE, TRAVEL, REPAIR, SWITCHING, BREAK, OFF, RETURNING, CLEARING, PATROLLING, REFUSING = (int(s) for s in CrewStatus)
 MOVING = (TRAVEL, RETURNING)
-BUSY = (TRAVEL, REPAIR, SWITCHING, RETURNING)
+BUSY = (TRAVEL, REPAIR, SWITCHING, RETURNING, CLEARING, PATROLLING, REFUSING)
+#: crew events dropped when the crew's task version has moved on (a diversion, a shift end)
+CREW_EVENTS = (EventKind.TRAVEL_END, EventKind.SWITCH_END, EventKind.BREAK_END, EventKind.WORK_END)
+#: the claim a task holds while travelling to it
+CLAIM = {int(TaskKind.REPAIR): "repair", int(TaskKind.SWITCH): "switch", int(TaskKind.REFUSE): "refuse",
+         int(TaskKind.PATROL): "patrol", int(TaskKind.CLEAR_ROAD): "clear_road"}
 
 
 class Simulator:
@@ -47,47 +58,60 @@ class Simulator:
         self.feeder = feeder
         self.config = (config or SimConfig()).validate()
         cfg = self.config
-        comps = feeder.components
-        self.layout = ActionLayout(comps.n, len(feeder.topology.switch_names))
-        self.K = cfg.n_crews
+        comps, topo = feeder.components, feeder.topology
         self.roads = feeder.roads
-        self.depot_of = np.arange(self.K) % len(feeder.depots)
-        self.skills = np.ones((self.K, len(CLASS_TABLE)), bool)
-        if cfg.n_switching_crews:
-            self.skills[self.K - cfg.n_switching_crews:] = False
+        self.layout = ActionLayout(comps.n, len(topo.switch_names), len(topo.fuse_names), topo.n_sections,
+                                   self.roads.n_edges)
+        self.K = cfg.n_crews
+        self.fleet = Fleet.build(cfg, len(feeder.depots))
+        self.depot_of = self.fleet.depot
+        self.skills = self.fleet.skills
         self.can_repair = self.skills[:, comps.cls] if comps.n else np.zeros((self.K, 0), bool)
         self.comp_node = self.roads.component_node
         self.comp_leg = self.roads.component_leg_km
-        sw_comp = {int(s): c for c, s in enumerate(feeder.topology.comp_switch) if s >= 0}
-        self.switch_comp = np.array([sw_comp[s] for s in range(self.layout.n_switches)], np.int64)
+        self.switch_comp = topo.switch_comp
+        # where each switch and fuse is reached (the component standing for it), and each section (its head bus)
+        self.switch_node, self.switch_leg = self.comp_node[topo.switch_comp], self.comp_leg[topo.switch_comp]
+        self.fuse_node, self.fuse_leg = self.comp_node[topo.fuse_comp], self.comp_leg[topo.fuse_comp]
+        self.section_node, self.section_leg = self.roads.nearest_node(feeder.bus_xy_km[topo.section_head_bus])
+        self.switch_remote = topo.switch_remote.copy()
         self.depot_node = self.roads.depot_node
         self.depot_leg = self.roads.depot_leg_km
         self.scenario = None
         self.done = True
+        self._handlers = {EventKind.HORIZON: self._on_horizon, EventKind.TICKET: self._on_ticket,
+                          EventKind.SHIFT_START: self._on_shift_start, EventKind.SHIFT_END: self._on_shift_end,
+                          EventKind.BREAK_END: self._on_break_end, EventKind.TRAVEL_END: self._arrive,
+                          EventKind.REPAIR_END: self._on_repair_end, EventKind.SWITCH_END: self._on_switch_end,
+                          EventKind.WORK_END: self._on_work_end, EventKind.ROAD_CLOSED: self._on_road_closed,
+                          EventKind.ROAD_REOPENED: self._on_road_reopened}
 
     # ================================================================== reset
     def reset(self, scenario, record: bool = False) -> None:
         if scenario.feeder_name != self.feeder.name or len(scenario.damaged) != self.layout.n_components:
             raise ValueError(f"scenario is for feeder {scenario.feeder_name!r} with {len(scenario.damaged)} components; "
                              f"this simulator runs {self.feeder.name!r} with {self.layout.n_components}")
-        cfg, K = self.config, self.K
+        cfg, K, L = self.config, self.K, self.layout
         self.scenario = scenario
         self.t = 0.0
         self.queue = EventQueue()
-        self.net = NetworkState(self.feeder, cfg.limits)
+        self.net = NetworkState(self.feeder, cfg.limits, cfg.fuse_latch, cfg.switch_rules, cfg.reveal_on_energize)
         known0 = scenario.damaged & (scenario.confirm_h <= 0.0)
         self.net.reset(scenario.damaged, known0)
         self.router = Router(self.roads)
         open0 = ~(scenario.road_closed & (scenario.road_close_h <= 0.0))
         self.router.set_open(open0)
-        n_c, n_s = self.layout.n_components, self.layout.n_switches
-        self.comp_claim = np.full(n_c, -1, np.int64)
-        self.switch_claim = np.full(n_s, -1, np.int64)
+        self.road_clearable = np.asarray(scenario.road_clearable, bool) & cfg.tree_work
+        self.work = WorkLedger(L.n_components, L.n_switches, L.n_fuses, L.n_sections, L.n_roads, cfg.join_factor)
+        if cfg.tree_work:
+            self.work.clear_left_h[:] = np.where(scenario.needs_clearing, np.nan_to_num(scenario.clear_h), 0.0)
+        self.patrolled = np.zeros(L.n_sections, bool)
         # crews
         self.status = np.full(K, OFF, np.int64)
         self.node = self.depot_node[self.depot_of].copy()
         self.at_leg_km = self.depot_leg[self.depot_of].copy()  # off-road leg of where the crew stands
         self.task = np.full(K, TaskKind.NONE, np.int64)
+        self.task_clears = np.zeros(K, bool)  # the REPAIR task is clearing the component's tree
         self.target = np.full(K, -1, np.int64)
         self.version = np.zeros(K, np.int64)
         self.trips: list[Trip | None] = [None] * K
@@ -101,9 +125,9 @@ class Simulator:
         self.record = record
         self.log: list[dict] = []
         # events
-        offsets = cfg.shift_offsets_h or (0.0,) * K
         for k in range(K):
-            self._push(EventKind.SHIFT_START, offsets[k], k)
+            if self.fleet.first_shift_h[k] <= cfg.horizon_h:
+                self._push(EventKind.SHIFT_START, self.fleet.first_shift_h[k], k)
         for t, c in scenario.tickets():
             if t <= cfg.horizon_h:
                 self._push(EventKind.TICKET, t, target=c)
@@ -127,8 +151,9 @@ class Simulator:
         # what accrues before the first decision point is returned by the first advance() after it
         self._accrual = self.advance()
 
-    def _push(self, kind: EventKind, t: float, crew: int = -1, target: int = -1) -> None:
-        version = int(self.version[crew]) if crew >= 0 else 0
+    def _push(self, kind: EventKind, t: float, crew: int = -1, target: int = -1, version: int | None = None) -> None:
+        if version is None:
+            version = int(self.version[crew]) if crew >= 0 else 0
         self.queue.push(Event(kind, float(t), crew, target, version))
 
     def _log_state(self, served: np.ndarray) -> None:
@@ -142,7 +167,7 @@ class Simulator:
         if self.record:
             self.log.append({"t_h": round(self.t, 6), "event": kind, **kw})
 
-    # ================================================================== decisions
+    # ================================================================== what crews see
     def due_crews(self) -> list[int]:
         """Crews that need a decision at the current time, in deterministic (index) order."""
         return list(self._due)
@@ -165,6 +190,9 @@ class Simulator:
             return node, rem, driven
         return int(self.node[k]), float(self.at_leg_km[k]), 0.0
 
+    def _h_per_km(self, k: int) -> float:
+        return self.rho() / self.fleet.speed_kmph[k]
+
     def travel_h_to_nodes(self, k: int) -> tuple[np.ndarray, float]:
         """Travel time (h) from crew ``k`` to every road node, and the extra km before its first node.
 
@@ -176,52 +204,52 @@ class Simulator:
             return hit[1]
         node, pre, _ = self.origin(k)
         d = self.router.distances_km(node)
-        out = ((pre + d) * (self.rho() / self.config.crew_speed_kmph), pre)
+        out = ((pre + d) * self._h_per_km(k), pre)
         self._travel_cache[k] = (key, out)
         return out
 
-    def component_travel_h(self, k: int) -> np.ndarray:
+    def _site_travel_h(self, k: int, node: np.ndarray, leg: np.ndarray) -> np.ndarray:
         t_nodes, _ = self.travel_h_to_nodes(k)
-        return t_nodes[self.comp_node] + self.comp_leg * (self.rho() / self.config.crew_speed_kmph)
+        return t_nodes[node] + leg * self._h_per_km(k)
+
+    def component_travel_h(self, k: int) -> np.ndarray:
+        return self._site_travel_h(k, self.comp_node, self.comp_leg)
+
+    def switch_travel_h(self, k: int) -> np.ndarray:
+        return self._site_travel_h(k, self.switch_node, self.switch_leg)
+
+    def fuse_travel_h(self, k: int) -> np.ndarray:
+        return self._site_travel_h(k, self.fuse_node, self.fuse_leg)
+
+    def section_travel_h(self, k: int) -> np.ndarray:
+        return self._site_travel_h(k, self.section_node, self.section_leg)
+
+    def road_travel_h(self, k: int) -> np.ndarray:
+        """Travel time to the nearer end of every road segment (a closed one is worked from an end)."""
+        t_nodes, _ = self.travel_h_to_nodes(k)
+        e = self.roads.edges
+        return np.minimum(t_nodes[e[:, 0]], t_nodes[e[:, 1]])
 
     def mask(self, k: int) -> np.ndarray:
         """int8 feasibility mask of crew ``k`` over the action layout (HOLD is always 1)."""
-        L = self.layout
-        m = np.zeros(L.n_actions, np.int8)
-        m[L.hold] = 1
-        if k not in self._due:
-            return m
-        rem = self.remaining_shift_h(k)
-        t_comp = self.component_travel_h(k)
-        net = self.net
-        est = self.scenario.repair_estimate_h[self.feeder.components.cls]
-        ok = (net.known & (self.comp_claim < 0) & self.can_repair[k] & np.isfinite(t_comp)
-              & (t_comp + est <= rem) & net.component_isolated())
-        if self.task[k] == TaskKind.REPAIR:
-            ok[self.target[k]] = False  # continuing the current job is HOLD
-        m[:L.n_components] = ok
-        if L.n_switches:
-            t_sw = t_comp[self.switch_comp]
-            sw_ok = (net.switch_toggle_feasible() & (self.switch_claim < 0) & np.isfinite(t_sw)
-                     & (t_sw + self.config.switch_op_h <= rem))
-            if self.task[k] == TaskKind.SWITCH:
-                sw_ok[self.target[k]] = False
-            m[L.n_components:L.hold] = sw_ok
-        home = self.depot_of[k]
-        at_home = self.status[k] == IDLE and self.node[k] == self.depot_node[home]
-        going_home = self.task[k] == TaskKind.RETURN
-        t_home = self.travel_h_to_nodes(k)[0][self.depot_node[home]]
-        m[L.ret] = int(not at_home and not going_home and np.isfinite(t_home))
-        return m
+        return crew_mask(self, k)
 
     def describe(self, a: int) -> str:
         kind, i = self.layout.decode(a)
+        topo = self.feeder.topology
         if kind == "repair":
             return f"repair {self.feeder.components.names[i]}"
         if kind == "switch":
-            return f"operate switch {self.feeder.topology.switch_names[i]}"
+            return f"operate switch {topo.switch_names[i]}"
+        if kind == "refuse":
+            return f"re-fuse {topo.fuse_names[i]}"
+        if kind == "patrol":
+            return f"patrol section {i}"
+        if kind == "clear_road":
+            return f"clear road segment {i}"
         return kind.upper()
 
+    # ================================================================== decisions
     def apply(self, k: int, a: int) -> None:
         """Commit crew ``k``'s action ``a`` at the current time.
 
@@ -254,13 +282,26 @@ class Simulator:
             return
         self.held[k] = False
         self._release(k)
-        if kind == "repair":
-            self.comp_claim[i] = k
+        if kind == "switch" and self.switch_remote[i]:
+            self._remote_switch(k, i)
+        elif kind == "repair":
+            self.task_clears[k] = bool(self.fleet.can_clear[k] and self.work.clear_left_h[i] > 0)
+            self.work.claim("clear" if self.task_clears[k] else "repair", i, k)
             self._start_trip(k, TaskKind.REPAIR, i, int(self.comp_node[i]), float(self.comp_leg[i]))
         elif kind == "switch":
-            self.switch_claim[i] = k
-            c = self.switch_comp[i]
-            self._start_trip(k, TaskKind.SWITCH, i, int(self.comp_node[c]), float(self.comp_leg[c]))
+            self.work.claim("switch", i, k)
+            self._start_trip(k, TaskKind.SWITCH, i, int(self.switch_node[i]), float(self.switch_leg[i]))
+        elif kind == "refuse":
+            self.work.claim("refuse", i, k)
+            self._start_trip(k, TaskKind.REFUSE, i, int(self.fuse_node[i]), float(self.fuse_leg[i]))
+        elif kind == "patrol":
+            self.work.claim("patrol", i, k)
+            self._start_trip(k, TaskKind.PATROL, i, int(self.section_node[i]), float(self.section_leg[i]))
+        elif kind == "clear_road":
+            self.work.claim("clear_road", i, k)
+            a_, b_ = self.roads.edges[i]
+            t_nodes = self.travel_h_to_nodes(k)[0]
+            self._start_trip(k, TaskKind.CLEAR_ROAD, i, int(a_ if t_nodes[a_] <= t_nodes[b_] else b_), 0.0)
         else:
             home = self.depot_of[k]
             self._start_trip(k, TaskKind.RETURN, int(home), int(self.depot_node[home]), float(self.depot_leg[home]))
@@ -272,12 +313,18 @@ class Simulator:
         self._log("violation", crew=k, action=int(a), meaning=self.describe(a) if 0 <= a < self.layout.n_actions
                   else "out of range")
 
+    def _claim_kind(self, k: int) -> str | None:
+        kind = CLAIM.get(int(self.task[k]))
+        if kind == "repair" and self.task_clears[k]:
+            return "clear"
+        return kind
+
     def _release(self, k: int) -> None:
-        """Drop crew ``k``'s current claim (a diverted trip) and credit the km already driven."""
-        if self.task[k] == TaskKind.REPAIR and self.status[k] == TRAVEL:
-            self.comp_claim[self.target[k]] = -1
-        elif self.task[k] == TaskKind.SWITCH and self.status[k] == TRAVEL:
-            self.switch_claim[self.target[k]] = -1
+        """Drop crew ``k``'s claim on the job it was driving to (a diversion)."""
+        if self.status[k] == TRAVEL:
+            kind = self._claim_kind(k)
+            if kind is not None:
+                self.work.release(kind, int(self.target[k]), k)
 
     def _start_trip(self, k: int, kind: TaskKind, target: int, node: int, leg_km: float) -> None:
         o_node, pre, driven = self.origin(k)
@@ -285,10 +332,8 @@ class Simulator:
             self._credit_travel(k, driven)
         nodes = self.router.path(o_node, node)
         if not nodes:  # unreachable (the mask forbids it; a closure since may cause it)
-            if kind == TaskKind.REPAIR:
-                self.comp_claim[target] = -1
-            elif kind == TaskKind.SWITCH:
-                self.switch_claim[target] = -1
+            self.task[k], self.target[k] = kind, target
+            self._drop_claim(k)
             self._become_idle(k, o_node, 0.0)
             return
         self.task[k] = kind
@@ -296,11 +341,31 @@ class Simulator:
         self.status[k] = RETURNING if kind == TaskKind.RETURN else TRAVEL
         self._drive(k, kind, target, node, nodes, pre, leg_km)
 
+    def _drop_claim(self, k: int) -> None:
+        kind = self._claim_kind(k)
+        if kind is not None and self.target[k] >= 0:
+            self.work.release(kind, int(self.target[k]), k)
+
+    def _remote_switch(self, k: int, s: int) -> None:
+        """A SCADA operation: no travel; the crew is busy for ``remote_op_h`` where it is."""
+        o_node, pre, driven = self.origin(k)
+        if self.trips[k] is not None and self.status[k] in MOVING:
+            self._credit_travel(k, driven)
+            self.node[k], self.at_leg_km[k] = o_node, 0.0
+        self.trips[k] = None
+        self.work.claim("switch", s, k)
+        self.task[k], self.target[k] = TaskKind.SWITCH, s
+        self.status[k] = SWITCHING
+        self.version[k] += 1
+        self.task_end_h[k] = self.t + self.config.remote_op_h
+        self._log("switch_start", crew=k, switch=self.feeder.topology.switch_names[s], remote=True)
+        self._push(EventKind.SWITCH_END, self.task_end_h[k], k, s)
+
     def _drive(self, k: int, kind: TaskKind, target: int, node: int, nodes: list[int], pre_km: float,
                leg_km: float) -> None:
         """Put crew ``k`` on the road path ``nodes`` now and schedule its arrival."""
         eff, real, segs = self.router.path_profile(nodes)
-        speed = self.config.crew_speed_kmph / self.rho()
+        speed = self.fleet.speed_kmph[k] / self.rho()
         self.trips[k] = Trip(kind, target, node, self.t, nodes, eff, real, segs, pre_km, leg_km, speed)
         self.version[k] += 1
         self.task_end_h[k] = self.t + self.trips[k].duration_h
@@ -342,14 +407,13 @@ class Simulator:
             t_next = min(self.queue.peek_time(), cfg.horizon_h)
             self._integrate(t_next)
             self.t = t_next
-            material = tickets = False
+            self._material = self._tickets = False
             while self.queue and self.queue.peek_time() <= self.t + 1e-12:
                 ev = self.queue.pop()
-                if ev.crew >= 0 and ev.kind in (EventKind.TRAVEL_END, EventKind.REPAIR_END, EventKind.SWITCH_END, EventKind.BREAK_END) \
-                        and ev.version != self.version[ev.crew]:
-                    continue  # stale: the crew was diverted (or its break cut by the shift end)
-                material |= ev.kind in MATERIAL
-                tickets |= ev.kind == EventKind.TICKET
+                if self._stale(ev):
+                    continue  # the crew was diverted (or its break cut by the shift end), or the job moved on
+                self._material |= ev.kind in MATERIAL
+                self._tickets |= ev.kind == EventKind.TICKET
                 self.metrics.events += 1
                 self._handle(ev)
                 if self.done:
@@ -364,13 +428,22 @@ class Simulator:
                 self.done = self.terminated = True
                 self._log("terminated")
                 break
-            self._compute_due(material, tickets)
+            self._compute_due(self._material, self._tickets)
         out, self._accrual = self._accrual, Accrual()
         return out
 
+    def _handle(self, ev: Event) -> None:
+        """Dispatch one event to its handler (the table built in ``__init__``)."""
+        self._handlers[ev.kind](ev)
+
+    def _stale(self, ev: Event) -> bool:
+        if ev.kind == EventKind.REPAIR_END:
+            return ev.version != self.work.repair_version[ev.target]
+        return ev.crew >= 0 and ev.kind in CREW_EVENTS and ev.version != self.version[ev.crew]
+
     def _finished(self) -> bool:
-        return (self.pending_tickets == 0 and not self.net.damaged.any()
-                and self.net.served_kw >= self.net.total_kw - 1e-9)
+        # (a ticket still to come is for damage that is either still there or already found and repaired)
+        return not self.net.damaged.any() and self.net.served_kw >= self.net.total_kw - 1e-9
 
     def _integrate(self, t1: float) -> None:
         t0 = self.t
@@ -412,95 +485,118 @@ class Simulator:
         self._push(EventKind.BREAK_END, self.t + self.config.break_h, k)
         self.metrics.breaks[k].append((self.t, self.t + self.config.break_h))
 
-    def _handle(self, ev: Event) -> None:
-        k, kind = ev.crew, ev.kind
-        cfg = self.config
-        if kind == EventKind.HORIZON:
-            self.done = self.truncated = True
-            self._log("horizon")
-        elif kind == EventKind.TICKET:
-            self.pending_tickets -= 1
-            self.net.confirm(ev.target)
-            self._log("ticket", component=ev.target, name=self.feeder.components.names[ev.target])
-        elif kind == EventKind.SHIFT_START:
-            self.on_shift[k] = True
-            self.status[k] = IDLE
-            self.shift_end_h[k] = self.t + cfg.shift_h
-            self.break_ref_h[k] = self.t
-            self.held[k] = False
-            self.metrics.shifts[k].append([self.t, self.t + cfg.shift_h])
-            self._log("shift_start", crew=k)
-            self._push(EventKind.SHIFT_END, self.shift_end_h[k], k)
-        elif kind == EventKind.SHIFT_END:
-            if self.status[k] in BUSY:
-                self.shift_over[k] = True  # finish the job in hand first
-            elif self.on_shift[k]:
-                if self.status[k] == BREAK:
-                    self.version[k] += 1
-                self._go_off(k)
-        elif kind == EventKind.BREAK_END:
-            if self.status[k] == BREAK:
-                self.status[k] = IDLE
-                self.break_ref_h[k] = self.t
-                self._log("break_end", crew=k)
-        elif kind == EventKind.TRAVEL_END:
-            self._arrive(k)
-        elif kind == EventKind.REPAIR_END:
-            c = int(self.target[k])
-            self.net.end_work(c)
-            self.net.repair(c)
-            self.comp_claim[c] = -1
-            self.metrics.repairs.append((k, c, self.t))
-            self._log("repair_end", crew=k, component=c, name=self.feeder.components.names[c])
-            self._become_idle(k, int(self.comp_node[c]), float(self.comp_leg[c]))
-        elif kind == EventKind.SWITCH_END:
-            s = int(self.target[k])
-            feasible = bool(self.net.switch_toggle_feasible()[s])
-            if feasible:
-                self.net.set_switch(s, not self.net.switch_closed[s])
-                if not self.feeder.topology.is_radial(self.net.switch_closed):  # defensive: never expected
-                    raise RuntimeError("switching produced a non-radial network")
-            self.switch_claim[s] = -1
-            self.metrics.switch_ops += int(feasible)
-            self._log("switch_end", crew=k, switch=self.feeder.topology.switch_names[s], operated=feasible,
-                      closed=bool(self.net.switch_closed[s]))
-            c = self.switch_comp[s]
-            self._become_idle(k, int(self.comp_node[c]), float(self.comp_leg[c]))
-        elif kind == EventKind.ROAD_CLOSED:
-            open_ = self.router.open.copy()
-            open_[ev.target] = False
-            self._reroute_after(open_)
-            self._log("road_closed", segment=ev.target)
-        elif kind == EventKind.ROAD_REOPENED:
-            open_ = self.router.open.copy()
-            open_[ev.target] = True
-            self.router.set_open(open_)
-            self._log("road_reopened", segment=ev.target)
+    # ================================================================== event handlers
+    def _on_horizon(self, ev: Event) -> None:
+        self.done = self.truncated = True
+        self._log("horizon")
 
-    def _arrive(self, k: int) -> None:
+    def _on_ticket(self, ev: Event) -> None:
+        self.pending_tickets -= 1
+        c = ev.target
+        if self.net.damaged[c] and not self.net.known[c]:
+            self.net.confirm(c)
+            self._log("ticket", component=c, name=self.feeder.components.names[c])
+        elif self.config.name == "paper":  # (the 0.2 log kept every ticket)
+            self._log("ticket", component=c, name=self.feeder.components.names[c])
+
+    def _confirm_found(self, comps: list[int], how: str) -> None:
+        """Damage found by a patrol or by a protective trip: known now (tickets in the log)."""
+        for c in comps:
+            if self.net.damaged[c] and not self.net.known[c]:
+                self.net.confirm(c)
+            self._log("ticket", component=int(c), name=self.feeder.components.names[c], found_by=how)
+            self._tickets = self._material = True
+        self.metrics.found[how] = self.metrics.found.get(how, 0) + len(comps)
+
+    def _after_network_change(self) -> None:
+        revealed = self.net.changed()
+        if revealed:
+            self._confirm_found(revealed, "trip")
+
+    def _on_shift_start(self, ev: Event) -> None:
+        k = ev.crew
+        cfg = self.config
+        self.on_shift[k] = True
+        self.status[k] = IDLE
+        self.shift_end_h[k] = self.t + cfg.shift_h
+        self.break_ref_h[k] = self.t
+        self.held[k] = False
+        self.metrics.shifts[k].append([self.t, self.t + cfg.shift_h])
+        self._log("shift_start", crew=k)
+        self._push(EventKind.SHIFT_END, self.shift_end_h[k], k)
+
+    def _on_shift_end(self, ev: Event) -> None:
+        k = ev.crew
+        st = self.status[k]
+        if not self.on_shift[k]:
+            return
+        if self.config.job_rule == "fit" or st in (SWITCHING, REFUSING):
+            if st in BUSY:
+                self.shift_over[k] = True  # finish the job in hand first
+                return
+        elif st in BUSY:
+            self._hand_over(k)
+            return
+        if st == BREAK:
+            self.version[k] += 1
+        self._go_off(k)
+
+    def _hand_over(self, k: int) -> None:
+        """Shift end under ``job_rule="handover"``: leave the job as it stands and go off."""
+        st = self.status[k]
+        task, i = int(self.task[k]), int(self.target[k])
+        if st in MOVING:
+            node, rem, driven, _ = self.trips[k].position(self.t)
+            self._credit_travel(k, driven)
+            self.node[k], self.at_leg_km[k] = node, 0.0
+            self._drop_claim(k)
+        elif st == REPAIR:
+            self.net.end_work(i)
+            t_end = self.work.leave_repair(i, k, self.t)
+            if t_end is not None:
+                self._push(EventKind.REPAIR_END, t_end, target=i, version=int(self.work.repair_version[i]))
+            self._log("job_paused", crew=k, component=i, left_h=round(float(self.work.repair_left_h[i]), 6),
+                      crews_left=len(self.work.repair_crews[i]))
+        elif st == CLEARING:
+            if task == TaskKind.REPAIR:  # a span's tree: keep what is left
+                self.work.clear_left_h[i] = max(0.0, self.task_end_h[k] - self.t)
+            self._drop_claim(k)
+        elif st == PATROLLING:
+            self._drop_claim(k)
+        self.trips[k] = None
+        self.task[k], self.target[k] = TaskKind.NONE, -1
+        self.version[k] += 1
+        self._go_off(k)
+
+    def _on_break_end(self, ev: Event) -> None:
+        k = ev.crew
+        if self.status[k] == BREAK:
+            self.status[k] = IDLE
+            self.break_ref_h[k] = self.t
+            self._log("break_end", crew=k)
+
+    def _arrive(self, ev: Event) -> None:
+        k = ev.crew
         trip = self.trips[k]
         self._credit_travel(k, trip.total_real_km)
         self.node[k] = trip.target_node
         self.at_leg_km[k] = trip.post_km
         self.trips[k] = None
-        task, i = self.task[k], int(self.target[k])
+        task, i = int(self.task[k]), int(self.target[k])
         self._log("travel_end", crew=k, task=TaskKind(task).name.lower(), target=i)
         if self.shift_over[k]:  # delayed past the shift end (a re-route): no job starts in overtime
-            if task == TaskKind.REPAIR:
-                self.comp_claim[i] = -1
-            elif task == TaskKind.SWITCH:
-                self.switch_claim[i] = -1
+            self._drop_claim(k)
             self._log("job_dropped", crew=k, reason="shift over")
-        elif task == TaskKind.REPAIR:
-            if self.net.damaged[i] and self.net.component_isolated()[i]:
-                self.status[k] = REPAIR
-                self.net.start_work(i)
-                self.version[k] += 1
-                self.task_end_h[k] = self.t + float(self.scenario.repair_h[i])
-                self._log("repair_start", crew=k, component=i, name=self.feeder.components.names[i])
-                self._push(EventKind.REPAIR_END, self.task_end_h[k], k, i)
+        elif task == TaskKind.REPAIR and not self.task_clears[k]:
+            if self.net.damaged[i] and self.net.component_isolated()[i] and self.work.clear_left_h[i] <= 0:
+                self._start_repair(k, i)
                 return
-            self.comp_claim[i] = -1
+            self.work.release_repair(i, k)
+        elif task == TaskKind.REPAIR:  # a tree crew at a span
+            if self.net.damaged[i] and self.work.clear_left_h[i] > 0:
+                self._start_work(k, CLEARING, float(self.work.clear_left_h[i]), "clear_start", component=i)
+                return
+            self.work.release("clear", i, k)
         elif task == TaskKind.SWITCH:
             self.status[k] = SWITCHING
             self._log("switch_start", crew=k, switch=self.feeder.topology.switch_names[i])
@@ -508,7 +604,125 @@ class Simulator:
             self.task_end_h[k] = self.t + self.config.switch_op_h
             self._push(EventKind.SWITCH_END, self.task_end_h[k], k, i)
             return
+        elif task == TaskKind.REFUSE:
+            if self.net.blown[i]:
+                self._start_work(k, REFUSING, self.config.refuse_h, "refuse_start", fuse=self.feeder.topology.fuse_names[i])
+                return
+            self.work.release("refuse", i, k)
+        elif task == TaskKind.PATROL:
+            length = float(self.feeder.topology.section_length_km[i])
+            self._start_work(k, PATROLLING, length / self.config.patrol_speed_kmph, "patrol_start", section=i)
+            return
+        elif task == TaskKind.CLEAR_ROAD:
+            if not self.router.open[i]:
+                self._start_work(k, CLEARING, float(self.scenario.road_clear_h[i]), "road_clear_start", segment=i)
+                return
+            self.work.release("clear_road", i, k)
         self._become_idle(k, trip.target_node, trip.post_km)
+
+    def _start_repair(self, k: int, c: int) -> None:
+        first = not self.work.repair_crews[c]
+        self.status[k] = REPAIR
+        self.net.start_work(c)
+        self.version[k] += 1
+        t_end = self.work.start_repair(c, k, self.t, float(self.scenario.repair_h[c]))
+        self.task_end_h[k] = t_end
+        for j in self.work.repair_crews[c]:
+            self.task_end_h[j] = t_end
+        if not first:
+            self.metrics.joins += 1
+        self._log("repair_start", crew=k, component=c, name=self.feeder.components.names[c],
+                  crews=len(self.work.repair_crews[c]), left_h=round(float(self.work.repair_left_h[c]), 6))
+        self._push(EventKind.REPAIR_END, t_end, target=c, version=int(self.work.repair_version[c]))
+
+    def _start_work(self, k: int, status: int, duration_h: float, log: str, **kw) -> None:
+        self.status[k] = status
+        self.version[k] += 1
+        self.task_end_h[k] = self.t + duration_h
+        self._log(log, crew=k, **kw)
+        self._push(EventKind.WORK_END, self.task_end_h[k], k, int(self.target[k]))
+
+    def _on_repair_end(self, ev: Event) -> None:
+        c = ev.target
+        crews, coming = self.work.finish_repair(c)
+        for _ in crews:
+            self.net.end_work(c)
+        self.net.repair(c)
+        self._after_network_change()
+        self.metrics.repairs.append((crews[0] if crews else -1, c, self.t))
+        self._log("repair_end", crew=crews[0] if crews else -1, crews=crews, component=c,
+                  name=self.feeder.components.names[c])
+        for k in crews:
+            self._become_idle(k, int(self.comp_node[c]), float(self.comp_leg[c]))
+        for k in coming:  # on their way to join: the dispatcher stops them where they are
+            node, _, driven, _ = self.trips[k].position(self.t)
+            self._credit_travel(k, driven)
+            self._log("job_done_before_arrival", crew=k, component=c)
+            self._become_idle(k, node, 0.0)
+
+    def _on_switch_end(self, ev: Event) -> None:
+        k = ev.crew
+        s = int(self.target[k])
+        feasible = bool(self.net.switch_toggle_feasible()[s])
+        if feasible:
+            self.net.set_switch(s, not self.net.switch_closed[s])
+            if not self.feeder.topology.is_radial(self.net.switch_closed,  # defensive: never expected
+                                                  self.net.blown if self.config.fuse_latch else None):
+                raise RuntimeError("switching produced a non-radial network")
+            self._after_network_change()
+        self.work.release("switch", s, k)
+        self.metrics.switch_ops += int(feasible)
+        self._log("switch_end", crew=k, switch=self.feeder.topology.switch_names[s], operated=feasible,
+                  closed=bool(self.net.switch_closed[s]))
+        if self.switch_remote[s]:
+            self._become_idle(k, int(self.node[k]), float(self.at_leg_km[k]))  # SCADA: it stays where it was
+        else:
+            self._become_idle(k, int(self.switch_node[s]), float(self.switch_leg[s]))
+
+    def _on_work_end(self, ev: Event) -> None:
+        k = ev.crew
+        task, i = int(self.task[k]), int(self.target[k])
+        if task == TaskKind.REPAIR:  # a tree cleared off span i
+            self.work.clear_left_h[i] = 0.0
+            self.work.release("clear", i, k)
+            self.metrics.clearings += 1
+            self._log("clear_end", crew=k, component=i)
+        elif task == TaskKind.REFUSE:
+            self.net.refuse(i)
+            self.work.release("refuse", i, k)
+            self.metrics.refuses += 1
+            self._log("refuse_end", crew=k, fuse=self.feeder.topology.fuse_names[i])
+            self._after_network_change()
+        elif task == TaskKind.PATROL:
+            self.patrolled[i] = True
+            self.work.release("patrol", i, k)
+            self.metrics.patrols += 1
+            self._log("patrol_end", crew=k, section=i)
+            found = self.net.confirm_section(i)
+            if found:
+                self._confirm_found(found, "patrol")
+        elif task == TaskKind.CLEAR_ROAD:
+            self.work.release("clear_road", i, k)
+            self.metrics.clearings += 1
+            open_ = self.router.open.copy()
+            open_[i] = True
+            self.router.set_open(open_)
+            self._log("road_reopened", segment=i, by_crew=k)
+        self._become_idle(k, int(self.node[k]), float(self.at_leg_km[k]))
+
+    def _on_road_closed(self, ev: Event) -> None:
+        open_ = self.router.open.copy()
+        open_[ev.target] = False
+        self._reroute_after(open_)
+        self._log("road_closed", segment=ev.target)
+
+    def _on_road_reopened(self, ev: Event) -> None:
+        if self.router.open[ev.target]:
+            return  # a tree crew reopened it earlier
+        open_ = self.router.open.copy()
+        open_[ev.target] = True
+        self.router.set_open(open_)
+        self._log("road_reopened", segment=ev.target)
 
     def _reroute_after(self, open_: np.ndarray) -> None:
         """Apply a road closure; crews whose remaining path uses a closed segment re-route."""
@@ -528,10 +742,7 @@ class Simulator:
             self.metrics.reroutes += 1
             self._log("reroute", crew=k, reachable=bool(nodes))
             if not nodes:
-                if trip.kind == TaskKind.REPAIR:
-                    self.comp_claim[trip.target] = -1
-                elif trip.kind == TaskKind.SWITCH:
-                    self.switch_claim[trip.target] = -1
+                self._drop_claim(k)
                 self._credit_travel(k, rem)
                 self._become_idle(k, node, 0.0)
                 continue

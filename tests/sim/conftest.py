@@ -12,4 +12,9 @@ def tiny(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def ieee123():
+    return load_feeder("ieee123", protection="published")
+
+
+@pytest.fixture(scope="session")
+def ieee123_v2():
     return load_feeder("ieee123")

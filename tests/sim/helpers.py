@@ -30,7 +30,7 @@ def greedy_policy(rng):
     """Repair when possible (random among feasible repairs), else switch or return at random, else HOLD."""
     def pick(sim, k, m):
         L = sim.layout
-        rep = np.flatnonzero(m[:L.n_components])
+        rep = np.flatnonzero(m[L.block("repair")])
         if len(rep):
             return int(rng.choice(rep))
         other = np.flatnonzero(m)
@@ -68,10 +68,13 @@ class CheckedSimulator(Simulator):
     # --------------------------------------------------------------- hooks
     def _integrate(self, t1):
         if t1 > self.t:
-            served = self.feeder.topology.state(self.net.damaged, self.net.switch_closed)[1]
+            served = self.feeder.topology.state(self.net.damaged, self.net.switch_closed, self._blown())[1]
             unserved = self.net.total_kw - float(self.feeder.topology.load_kw[served].sum())
             self.ens_log.append((self.t, t1, unserved))
         super()._integrate(t1)
+
+    def _blown(self):
+        return self.net.blown if self.config.fuse_latch else None
 
     def _handle(self, ev):
         before = self.status.copy()
@@ -88,7 +91,7 @@ class CheckedSimulator(Simulator):
         kind, _ = self.layout.decode(a)
         self.actions.append((self.t, k, int(a)))
         super().apply(k, a)
-        if m[a] and kind in ("repair", "switch"):
+        if m[a] and kind not in ("hold", "return"):
             self.executed.append((self.t, k, kind))
             assert self.on_shift[k] and self.t < self.shift_end_h[k], f"crew {k} started a task off shift"
             assert self.t - self.break_ref_h[k] < self.config.break_every_h - EPS or self.config.break_h == 0, \
@@ -98,9 +101,9 @@ class CheckedSimulator(Simulator):
     # --------------------------------------------------------------- invariants
     def check(self):
         self.checks += 1
-        net, topo, feeder = self.net, self.feeder.topology, self.feeder
+        net, topo, feeder, work = self.net, self.feeder.topology, self.feeder, self.work
         bus_on, served = net.state()
-        ref_bus, ref_served = topo.state(net.damaged, net.switch_closed)
+        ref_bus, ref_served = topo.state(net.damaged, net.switch_closed, self._blown())
         assert np.array_equal(served, ref_served) and np.array_equal(bus_on, ref_bus)
         served_kw = float(topo.load_kw[served].sum())
         assert abs(net.served_kw - served_kw) < 1e-9
@@ -112,34 +115,45 @@ class CheckedSimulator(Simulator):
         sec_on[topo.bus_section[bus_on]] = True
         for k in np.flatnonzero(self.status == CrewStatus.REPAIR):
             c = int(self.target[k])
-            assert self.task[k] == TaskKind.REPAIR
+            assert self.task[k] == TaskKind.REPAIR and k in work.repair_crews[c]
             assert net.damaged[c], f"crew {k} repairs an intact component {c}"
             if sec[c] >= 0:
                 assert not sec_on[sec[c]], f"crew {k} works on energized section {sec[c]} (component {c})"
-        # claims
-        for c in np.flatnonzero(self.comp_claim >= 0):
-            k = int(self.comp_claim[c])
-            assert self.task[k] == TaskKind.REPAIR and self.target[k] == c, (c, k, self.task[k], self.target[k])
-            assert self.status[k] in (CrewStatus.TRAVEL, CrewStatus.REPAIR)
-        for s in np.flatnonzero(self.switch_claim >= 0):
-            k = int(self.switch_claim[s])
-            assert self.task[k] == TaskKind.SWITCH and self.target[k] == s
-            assert self.status[k] in (CrewStatus.TRAVEL, CrewStatus.SWITCHING)
-        busy = [(int(self.task[k]), int(self.target[k])) for k in range(self.K)
-                if self.status[k] in (CrewStatus.TRAVEL, CrewStatus.REPAIR, CrewStatus.SWITCHING)
-                and self.task[k] in (TaskKind.REPAIR, TaskKind.SWITCH)]
-        assert len(busy) == len(set(busy)), f"two crews on the same target: {busy}"
+        # claims: every claim is held by a crew driving to or working on that very target
+        for c, claims in enumerate(work.repair_claims):
+            assert len(claims) <= self.config.max_crews_per_job and len(set(claims)) == len(claims)
+            for k in claims:
+                assert self.task[k] == TaskKind.REPAIR and self.target[k] == c, (c, k, self.task[k], self.target[k])
+                assert self.status[k] in (CrewStatus.TRAVEL, CrewStatus.REPAIR)
+            assert set(work.repair_crews[c]) <= set(claims)
+        for c in np.flatnonzero(work.clear_claim >= 0):
+            k = int(work.clear_claim[c])
+            assert self.task[k] == TaskKind.REPAIR and self.target[k] == c
+            assert self.status[k] in (CrewStatus.TRAVEL, CrewStatus.CLEARING)
+        status_of = {"switch": (TaskKind.SWITCH, CrewStatus.SWITCHING), "refuse": (TaskKind.REFUSE, CrewStatus.REFUSING),
+                     "patrol": (TaskKind.PATROL, CrewStatus.PATROLLING),
+                     "clear_road": (TaskKind.CLEAR_ROAD, CrewStatus.CLEARING)}
+        for kind, arr in work.single.items():
+            task, st = status_of[kind]
+            for i in np.flatnonzero(arr >= 0):
+                k = int(arr[i])
+                assert self.task[k] == task and self.target[k] == i, (kind, i, k)
+                assert self.status[k] in (CrewStatus.TRAVEL, st)
         for k in range(self.K):
-            if self.status[k] in (CrewStatus.TRAVEL, CrewStatus.REPAIR) and self.task[k] == TaskKind.REPAIR:
-                assert self.comp_claim[self.target[k]] == k
+            if self.status[k] in (CrewStatus.TRAVEL, CrewStatus.REPAIR) and self.task[k] == TaskKind.REPAIR \
+                    and not self.task_clears[k]:
+                assert k in work.repair_claims[self.target[k]]
             if self.status[k] == CrewStatus.OFF:
                 assert not self.on_shift[k]
+            if self.t < self.fleet.arrival_h[k] - EPS:
+                assert self.status[k] == CrewStatus.OFF and k not in self._due, "a crew acted before it arrived"
         # radial and within LinDistFlow limits
-        assert topo.is_radial(net.switch_closed)
-        key = net.switch_closed.tobytes() + served.tobytes() + bus_on.tobytes()
+        assert topo.is_radial(net.switch_closed, self._blown())
+        key = net.switch_closed.tobytes() + served.tobytes() + bus_on.tobytes() + net.blown.tobytes()
         if key not in self._lim_cache:
             self._lim_cache[key] = (bus_on.sum() <= 1 or within_limits(
-                feeder, net.switch_closed, served, self.config.limits, bus_energized=bus_on))
+                feeder, net.switch_closed, served, self.config.limits, bus_energized=bus_on,
+                open_branches=net.blown_fuse_branches()))
         assert self._lim_cache[key], f"limits violated at t={self.t}: switches {net.switch_closed}"
 
     def ens_independent(self):

@@ -54,8 +54,8 @@ def test_queue_rejects_nan():
 def test_simultaneous_events_state_changes_first_horizon_last():
     # every kind at one time, pushed in a shuffled order: roads, then work completions, then the
     # crew-calendar events, tickets, and the horizon last
-    expected = ["ROAD_REOPENED", "ROAD_CLOSED", "REPAIR_END", "SWITCH_END", "TRAVEL_END", "BREAK_END", "SHIFT_START",
-                "SHIFT_END", "BREAK_START", "TICKET", "HORIZON"]
+    expected = ["ROAD_REOPENED", "ROAD_CLOSED", "REPAIR_END", "WORK_END", "SWITCH_END", "TRAVEL_END", "BREAK_END",
+                "SHIFT_START", "SHIFT_END", "BREAK_START", "TICKET", "HORIZON"]
     assert sorted(k.name for k in EventKind) == sorted(expected)
     q = EventQueue()
     for kind in np.random.default_rng(5).permutation(list(EventKind)):
@@ -67,13 +67,13 @@ def test_simultaneous_events_state_changes_first_horizon_last():
 
 def test_a_repair_ending_at_the_horizon_counts(tiny):
     """REPAIR_END sorts before HORIZON: work finished at the horizon is not lost."""
-    cfg = SimConfig(n_crews=1, break_h=0.0)
+    cfg = SimConfig.preset("paper", n_crews=1, break_h=0.0)
     probe = Simulator(tiny, cfg)
     probe.reset(make_scenario(tiny, {POLE_L2: 2.0}))
     probe.apply(0, POLE_L2)
     probe.advance()
     t_end = probe.metrics.repairs[0][2]
-    sim = Simulator(tiny, SimConfig(n_crews=1, break_h=0.0, horizon_h=t_end))
+    sim = Simulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0, horizon_h=t_end))
     sim.reset(make_scenario(tiny, {POLE_L2: 2.0}))
     sim.apply(0, POLE_L2)
     sim.advance()

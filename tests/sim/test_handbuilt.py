@@ -45,7 +45,7 @@ def test_ens_and_t95_by_hand(tiny, cls):
     # storm: the L2 pole (B2 and B3 lose supply when fuse F2 trips) and the B3 service transformer
     # (LD3 stays out until it is replaced); both known at t=0, 2 h and 1 h on site.
     sc = make_scenario(tiny, {POLE_L2: 2.0, XF_B3: 1.0}, horizon_h=48.0)
-    sim = cls(tiny, SimConfig(n_crews=1, break_h=0.0))
+    sim = cls(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0))
     sim.reset(sc)
     assert sim.net.served_kw == 100.0  # only LD1 at B1 is served
     assert sim.due_crews() == [0]
@@ -93,7 +93,7 @@ def test_ens_with_a_load_profile_and_late_ticket(tiny):
     mult = np.ones(49)
     mult[0] = 0.5
     sc = make_scenario(tiny, {XF_B3: 1.0}, confirm={XF_B3: 1.5}, horizon_h=48.0, load_multiplier=mult)
-    sim = CheckedSimulator(tiny, SimConfig(n_crews=1, break_h=0.0))
+    sim = CheckedSimulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0))
     sim.reset(sc)
     # nothing known: the crew may only hold (or go home, it is at home: RETURN masked)
     assert sim.mask(0).sum() == 1 and sim.mask(0)[sim.layout.hold] == 1

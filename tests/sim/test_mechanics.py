@@ -19,7 +19,7 @@ def _decisions(sim, k):
 def test_hold_while_idle_waits_for_a_material_event(tiny):
     # crew 0 repairs the L2 pole (10 h); crew 1 holds; the B3 transformer is reported at t=5
     sc = make_scenario(tiny, {POLE_L2: 10.0, XF_B3: 1.0}, confirm={XF_B3: 5.0})
-    sim = CheckedSimulator(tiny, SimConfig(n_crews=2, break_h=0.0))
+    sim = CheckedSimulator(tiny, SimConfig.preset("paper", n_crews=2, break_h=0.0))
     sim.reset(sc)
     hold = sim.layout.hold
     sim.apply(0, POLE_L2)
@@ -39,7 +39,7 @@ def test_hold_while_idle_waits_for_a_material_event(tiny):
 def test_replan_on_tickets(tiny, replan):
     r = tiny.roads
     sc = make_scenario(tiny, {POLE_L3: 2.0, XF_B1: 1.0}, confirm={XF_B1: 0.01})
-    sim = CheckedSimulator(tiny, SimConfig(n_crews=1, break_h=0.0, replan_on_tickets=replan))
+    sim = CheckedSimulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0, replan_on_tickets=replan))
     sim.reset(sc)
     tau = sim.component_travel_h(0)[POLE_L3]
     assert tau > 0.01
@@ -58,17 +58,17 @@ def test_replan_on_tickets(tiny, replan):
 
 def test_diversion_releases_claim_and_credits_km(tiny):
     sc = make_scenario(tiny, {POLE_L3: 2.0, XF_B1: 1.0}, confirm={XF_B1: 0.05})
-    sim = CheckedSimulator(tiny, SimConfig(n_crews=1, break_h=0.0))
+    sim = CheckedSimulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0))
     sim.reset(sc)
     sim.apply(0, POLE_L3)
-    assert sim.comp_claim[POLE_L3] == 0
+    assert sim.work.repair_claims[POLE_L3] == [0]
     sim.advance()
     assert sim.t == pytest.approx(0.05) and sim.due_crews() == [0]
     driven = sim.trips[0].position(sim.t)[2]
     assert 0 < driven <= 40.0 * 0.05 + 1e-9
     assert sim.metrics.travel_km == 0.0
     sim.apply(0, XF_B1)  # divert
-    assert sim.comp_claim[POLE_L3] == -1 and sim.comp_claim[XF_B1] == 0
+    assert sim.work.repair_claims[POLE_L3] == [] and sim.work.repair_claims[XF_B1] == [0]
     assert sim.metrics.travel_km == pytest.approx(driven)
     assert sim.metrics.crew_travel_km[0] == pytest.approx(driven)
     new_trip = sim.trips[0]
@@ -88,14 +88,14 @@ def _path_segments(sim, a, b):
 
 def test_road_closure_during_travel_reroutes(tiny):
     r = tiny.roads
-    probe = Simulator(tiny, SimConfig(n_crews=1, break_h=0.0))
+    probe = Simulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0))
     probe.reset(make_scenario(tiny, {POLE_L3: 2.0}))
     segs = _path_segments(probe, r.depot_node[0], r.component_node[POLE_L3])
     assert len(segs) >= 3
     seg = segs[len(segs) // 2]
     planned = probe.component_travel_h(0)[POLE_L3]
     sc = make_scenario(tiny, {POLE_L3: 2.0}, closures={seg: (0.02, np.inf)})
-    sim = CheckedSimulator(tiny, SimConfig(n_crews=1, break_h=0.0))
+    sim = CheckedSimulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0))
     sim.reset(sc)
     sim.apply(0, POLE_L3)
     sim.advance()
@@ -108,7 +108,7 @@ def test_road_closure_during_travel_reroutes(tiny):
 
 def test_detour_past_the_shift_end_starts_no_repair(tiny):
     r = tiny.roads
-    probe = Simulator(tiny, SimConfig(n_crews=1, break_h=0.0))
+    probe = Simulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0))
     probe.reset(make_scenario(tiny, {POLE_L3: 2.0}))
     segs = _path_segments(probe, r.depot_node[0], r.component_node[POLE_L3])
     seg = segs[len(segs) // 2]
@@ -122,7 +122,7 @@ def test_detour_past_the_shift_end_starts_no_repair(tiny):
     # a shift that ends between the planned and the detoured arrival; estimate 0.01 h makes it feasible
     shift = planned + 0.5 * (arrival - planned) + 0.005
     sc = make_scenario(tiny, {POLE_L3: 2.0}, closures=closures, estimate_h=0.001)
-    sim = CheckedSimulator(tiny, SimConfig(n_crews=1, break_h=0.0, shift_h=shift, rest_h=1.0))
+    sim = CheckedSimulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0, shift_h=shift, rest_h=1.0))
     sim.reset(sc)
     assert sim.mask(0)[POLE_L3]
     sim.apply(0, POLE_L3)
@@ -130,7 +130,7 @@ def test_detour_past_the_shift_end_starts_no_repair(tiny):
     assert not sim.repair_starts and any(e["event"] == "job_dropped" for e in sim.log)
     ends = [e["t_h"] for e in sim.log if e["event"] == "shift_end"]
     assert ends == [pytest.approx(arrival, abs=1e-5)]  # goes off on arrival, claim released
-    assert sim.comp_claim[POLE_L3] == -1
+    assert sim.work.repair_claims[POLE_L3] == []
     assert sim.due_crews() == [0] and sim.t == pytest.approx(arrival + 1.0, abs=1e-5)  # after the rest
 
 
@@ -139,7 +139,7 @@ def test_road_closure_cutting_off_the_target_makes_the_crew_idle(tiny):
     target = int(r.component_node[POLE_L3])
     around = np.flatnonzero((r.edges == target).any(axis=1))
     sc = make_scenario(tiny, {POLE_L3: 2.0}, closures={int(e): (0.01, np.inf) for e in around})
-    sim = CheckedSimulator(tiny, SimConfig(n_crews=1, break_h=0.0))
+    sim = CheckedSimulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0))
     sim.reset(sc)
     sim.apply(0, POLE_L3)
     trip = sim.trips[0]
@@ -147,7 +147,7 @@ def test_road_closure_cutting_off_the_target_makes_the_crew_idle(tiny):
     assert sim.metrics.reroutes == 1
     assert any(e["event"] == "reroute" and not e["reachable"] for e in sim.log)
     assert sim.t == pytest.approx(0.01) and sim.due_crews() == [0]
-    assert sim.status[0] == CrewStatus.IDLE and sim.comp_claim[POLE_L3] == -1
+    assert sim.status[0] == CrewStatus.IDLE and sim.work.repair_claims[POLE_L3] == []
     assert not sim.mask(0)[POLE_L3]  # unreachable now
     # credited: what it drove in 0.01 h, plus at most the rest of the segment it was on (it stops at the next node)
     node, rem_km, driven_km, _ = trip.position(0.01)
@@ -159,7 +159,7 @@ def test_switching_isolates_fault_and_tie_rules(ieee123):
     t = ieee123.topology
     names = t.switch_names
     sc = make_scenario(ieee123, {"pole:L52:1": 5.0})  # a fault in the section below Sw2
-    sim = CheckedSimulator(ieee123, SimConfig(n_crews=2, break_h=0.0))
+    sim = CheckedSimulator(ieee123, SimConfig.preset("paper", n_crews=2, break_h=0.0))
     sim.reset(sc)
     L = sim.layout
     sw = lambda n: L.switch_action(names.index(n))  # noqa: E731
@@ -200,7 +200,7 @@ def test_switching_isolates_fault_and_tie_rules(ieee123):
 
 def test_truncation_at_the_horizon(tiny):
     sc = make_scenario(tiny, {POLE_L2: 10.0}, horizon_h=48.0)
-    sim = CheckedSimulator(tiny, SimConfig(n_crews=1, break_h=0.0, horizon_h=5.0))
+    sim = CheckedSimulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0, horizon_h=5.0))
     sim.reset(sc)
     sim.apply(0, POLE_L2)
     sim.advance()
@@ -211,7 +211,7 @@ def test_truncation_at_the_horizon(tiny):
 
 
 def test_no_damage_terminates_at_reset(tiny):
-    sim = Simulator(tiny, SimConfig(n_crews=2))
+    sim = Simulator(tiny, SimConfig.preset("paper", n_crews=2))
     sim.reset(make_scenario(tiny, {}))
     assert sim.done and sim.terminated and sim.t == 0.0 and sim.metrics.ens_mwh == 0.0
 
@@ -219,7 +219,7 @@ def test_no_damage_terminates_at_reset(tiny):
 def test_longer_sim_horizon_than_scenario_profile_keeps_accruing(tiny):
     # the scenario's load profile covers 10 h; the simulator runs to 20 h: the last value holds
     sc = make_scenario(tiny, {POLE_L2: 11.9}, horizon_h=10.0)
-    sim = CheckedSimulator(tiny, SimConfig(n_crews=1, break_h=0.0, horizon_h=20.0, shift_h=12.0))
+    sim = CheckedSimulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0, horizon_h=20.0, shift_h=12.0))
     sim.reset(sc)
     sim.apply(0, POLE_L2)
     sim.advance()
@@ -230,7 +230,7 @@ def test_longer_sim_horizon_than_scenario_profile_keeps_accruing(tiny):
 def test_first_advance_accrual_is_not_lost(tiny):
     # the only crew starts its shift at t=3: ENS of [0, 3] belongs to the first accrual
     sc = make_scenario(tiny, {POLE_L2: 1.0})
-    sim = Simulator(tiny, SimConfig(n_crews=1, break_h=0.0, shift_offsets_h=(3.0,)))
+    sim = Simulator(tiny, SimConfig.preset("paper", n_crews=1, break_h=0.0, shift_offsets_h=(3.0,)))
     sim.reset(sc)
     assert sim.t == 3.0 and sim.due_crews() == [0]
     total = 0.0
@@ -244,7 +244,7 @@ def test_first_advance_accrual_is_not_lost(tiny):
 # ----------------------------------------------------------------------------- illegal actions
 def test_masked_action_raises_by_default(tiny):
     sc = make_scenario(tiny, {POLE_L2: 1.0})
-    sim = Simulator(tiny, SimConfig(n_crews=2))
+    sim = Simulator(tiny, SimConfig.preset("paper", n_crews=2))
     sim.reset(sc)
     sim.apply(0, POLE_L2)
     with pytest.raises(ValueError, match=r"crew_1.*repair pole:L2:1.*masked"):
@@ -259,11 +259,11 @@ def test_masked_action_raises_by_default(tiny):
 
 def test_masked_action_counts_violation_and_holds(tiny):
     sc = make_scenario(tiny, {POLE_L2: 1.0})
-    sim = CheckedSimulator(tiny, SimConfig(n_crews=2, illegal_action="hold"))
+    sim = CheckedSimulator(tiny, SimConfig.preset("paper", n_crews=2, illegal_action="hold"))
     sim.reset(sc)
     sim.apply(0, POLE_L2)
     sim.apply(1, POLE_L1)  # intact component: masked
-    assert sim.metrics.violations == 1 and sim.held[1] and sim.comp_claim[POLE_L1] == -1
+    assert sim.metrics.violations == 1 and sim.held[1] and sim.work.repair_claims[POLE_L1] == []
     assert sim.status[1] == CrewStatus.IDLE
     acc = sim.advance()
     assert acc.violations == 1
@@ -278,7 +278,7 @@ def test_switch_gain_by_hand(ieee123):
     names = t.switch_names
     pole = "pole:L52:1"  # a fault in the section below Sw2: the breaker trips, nothing is served
     sc = make_scenario(ieee123, {pole: 5.0})
-    sim = CheckedSimulator(ieee123, SimConfig(n_crews=2, break_h=0.0))
+    sim = CheckedSimulator(ieee123, SimConfig.preset("paper", n_crews=2, break_h=0.0))
     sim.reset(sc)
     g = sim.net.switch_gain_kw()
     s2, s4, s7 = (names.index(n) for n in ("Sw2", "Sw4", "Sw7"))
@@ -313,11 +313,13 @@ def test_switch_greedy_isolates_then_backfeeds(ieee123):
 
     names = ieee123.topology.switch_names
     sc = make_scenario(ieee123, {"pole:L52:1": 8.0}, estimate_h=8.0)
-    sim = CheckedSimulator(ieee123, SimConfig(n_crews=2, break_h=0.0))
+    sim = CheckedSimulator(ieee123, SimConfig.preset("paper", n_crews=2, break_h=0.0))
     sim.reset(sc)
     ob = ObservationBuilder(sim)
-    info = {"n_components": sim.layout.n_components, "n_switches": sim.layout.n_switches,
-            "hold": sim.layout.hold, "ret": sim.layout.ret, "switch_op_h": sim.config.switch_op_h}
+    info = {"n_components": sim.layout.n_components, "n_switches": sim.layout.n_switches, "layout": sim.layout,
+            "hold": sim.layout.hold, "ret": sim.layout.ret, "switch_op_h": sim.config.switch_op_h,
+            "remote_op_h": sim.config.remote_op_h, "refuse_h": sim.config.refuse_h,
+            "patrol_speed_kmph": sim.config.patrol_speed_kmph, "join_factor": sim.config.join_factor}
     sg, gv = make_policy("switch-greedy"), make_policy("greedy-value")
     sg.reset(info)
     gv.reset(info)

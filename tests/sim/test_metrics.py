@@ -94,7 +94,8 @@ def test_summary_and_replans(tiny):
     m.repairs.extend([(0, 1, 2.0), (0, 2, 3.0)])
     s = m.summary()
     assert s == {"ens_mwh": 1.5, "crit_t95_min": 0.0, "travel_km": 12.0, "idle_h": 3.0, "decisions": 5, "events": 9,
-                 "replans": 3, "violations": 0, "reroutes": 0, "switch_ops": 0, "repairs": 2, "hours": 0.0}
+                 "replans": 3, "violations": 0, "reroutes": 0, "switch_ops": 0, "patrols": 0, "refuses": 0,
+                 "joins": 0, "clearings": 0, "repairs": 2, "hours": 0.0}
 
 
 def test_accrual_add_sums_every_field():

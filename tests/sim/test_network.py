@@ -139,11 +139,14 @@ def test_two_known_faults_in_one_section_are_worth_nothing_alone(loop5):
     assert net.marginal_value_kw()[_c(loop5, "pole:L2:2")] == 500.0
 
 
-def test_blocked_kw_is_the_section_or_bus_load(tiny, loop5):
-    assert _net(tiny).blocked_kw().tolist() == [100.0, 200.0, 300.0, 100.0, 200.0, 300.0]
+def test_blocked_kw_is_the_dark_load_a_section_feeds(tiny, loop5):
+    """In-line components: the unserved load of their section and every section below it; service
+    transformers: their bus's load. Intact: nothing is dark."""
+    assert _net(tiny).blocked_kw().tolist() == [0.0, 0.0, 0.0, 100.0, 200.0, 300.0]
+    # a fault on L2 blows its fuse: B2 and B3 (200 + 300 kW) are dark; L1's section (B1) feeds them too
+    assert _net(tiny, damaged=[POLE_L2]).blocked_kw().tolist() == [500.0, 500.0, 300.0, 100.0, 200.0, 300.0]
     b = dict(zip(loop5.components.names, _net(loop5).blocked_kw()))
-    assert b == {"pole:L1:1": 100.0, "pole:L2:1": 400.0, "pole:L2:2": 400.0, "pole:L3:1": 50.0, "xfmr:A": 100.0,
-                 "xfmr:B": 150.0, "xfmr:C": 250.0, "xfmr:D": 50.0, "switch:SW1": 400.0, "switch:TIE": 400.0}
+    assert all(v == 0.0 for n, v in b.items() if not n.startswith("xfmr:"))
 
 
 def test_values_are_cached_per_version(tiny):
