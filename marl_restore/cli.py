@@ -159,9 +159,14 @@ def _policy_options(policy: str, checkpoint: Optional[Path], feeder_name: str) -
     from .policies import pretrained_path, shipped_feeders
 
     if checkpoint is None:
-        if pretrained_path(feeder_name) is None:
+        shipped = pretrained_path(feeder_name)
+        if shipped is None:
             fail(f"mappo: no policy ships for feeder {feeder_name!r} (shipped: {', '.join(shipped_feeders())}); "
                  "give --checkpoint PATH")
+        try:
+            load_checkpoint(shipped)
+        except CheckpointError as exc:
+            fail(f"mappo: the shipped policy cannot run here: {exc}; give --checkpoint PATH")
         return {}
     try:
         model_from_checkpoint(load_checkpoint(checkpoint), checkpoint)  # the network too: a forged size fails here

@@ -18,7 +18,7 @@ def _one_thread():
 def test_torchrl_pettingzoo_wrapper_rollout(maker):
     pettingzoo = pytest.importorskip("torchrl.envs.libs.pettingzoo")
     e = pettingzoo.PettingZooWrapper(maker("ieee13", 3, "hurricane"), use_mask=True, seed=0)
-    td = e.rollout(100)
+    td = e.rollout(100, break_when_any_done=False)  # resets after a done episode
     assert td.batch_size == torch.Size([100])
     # AEC: one group per agent ("crew_0", ...); parallel: agents grouped by name prefix ("crew")
     group = "crew_0" if "crew_0" in td.keys() else "crew"

@@ -23,6 +23,7 @@ from marl_restore.envs.observation import ObservationBuilder
 from marl_restore.grid import CLASS_NAMES, load_feeder
 from marl_restore.hazards import handbuilt_scenario
 from marl_restore.sim import CrewStatus, SimConfig, Simulator
+from marl_restore.sim.fleet import TYPE_NAMES
 
 FILES = {
     "buses.csv": "bus,x,y,base_kv_ll,n_phases,is_source\nS,0,0,4.16,3,true\nA,1,0,4.16,3,false\n"
@@ -66,7 +67,7 @@ def sim(feeder):
     sc = handbuilt_scenario(feeder, {"pole:L1:1": 3.0, "xfmr:C": 2.0, "xfmr:D": 1.0}, confirm={"xfmr:C": 30.0},
                             estimate_h=1.5, closures=cut, rho0=1.4, horizon_h=48.0)
     sc = replace(sc, clock_h0=20.5)
-    s = Simulator(feeder, SimConfig(n_crews=K, break_h=0.0, horizon_h=48.0))
+    s = Simulator(feeder, SimConfig.preset("paper", n_crews=K, break_h=0.0, horizon_h=48.0))
     s.reset(sc)
     assert s.due_crews() == [0, 1]
     s.apply(0, comp("pole:L1:1"))
@@ -92,9 +93,13 @@ def _expect_blocks(sim, k):
     crit_sec = {int(topo.bus_section[f.bus_index[ld.bus]]) for ld in f.loads if ld.critical}
     nodes = np.array([sim.origin(j)[0] for j in range(sim.K)])
     due = sim.due_crews()
-    busy = [CrewStatus.TRAVEL, CrewStatus.REPAIR, CrewStatus.SWITCHING, CrewStatus.RETURNING]
+    busy = [s for s in CrewStatus if s not in (CrewStatus.IDLE, CrewStatus.OFF, CrewStatus.BREAK)]
+    work = sim.work
+    claims = [list(c) for c in work.repair_claims]
+    started = ~np.isnan(work.repair_left_h) & net.damaged
+    t_p = sim.section_travel_h(k)
     clock = (sc.clock_h0 + sim.t) % 24.0
-    t_sw = t_comp[sim.switch_comp]
+    t_sw = np.where(sim.switch_remote, 0.0, t_comp[sim.switch_comp])
     e = {
         "bus": {"energized": bus_on, "load_mw": f.bus_load_kw / 1000.0, "critical": f.bus_critical,
                 "source": np.array([b.is_source for b in f.buses])},
@@ -104,20 +109,37 @@ def _expect_blocks(sim, k):
             "value_mw": net.marginal_value_kw() / 1000.0,
             "critical": np.array([(int(topo.comp_section[c]) in crit_sec) if topo.comp_section[c] >= 0
                                   else bool(f.bus_critical[comps.bus[c]]) for c in range(comps.n)]),
-            "claimed_other": (sim.comp_claim >= 0) & (sim.comp_claim != k), "claimed_self": sim.comp_claim == k,
-            "blocked_mw": net.blocked_kw() / 1000.0,
+            "claimed_other": np.array([any(j != k for j in c) for c in claims]),
+            "claimed_self": np.array([k in c for c in claims]),
+            "blocked_mw": net.blocked_kw() / 1000.0, "section_gain_mw": net.section_gain_kw() / 1000.0,
+            "needs_clearing": net.known & (work.clear_left_h > 0),
+            "crews_on": np.array([len(c) for c in work.repair_crews]) / sim.config.max_crews_per_job,
+            "work_known": started,
+            "work_left_12h": np.where(started, np.nan_to_num(work.repair_left_h), sc.repair_estimate_h[comps.cls]) / 12,
             **{f"cls_{n}": comps.cls == i for i, n in enumerate(CLASS_NAMES)}},
         "road": {"x": roads.xy_km[:, 0] / across, "y": roads.xy_km[:, 1] / across,
                  "crews": np.bincount(nodes, minlength=roads.n_nodes) / sim.K},
-        "road_edge": {"open": sim.router.open, "length_km": roads.length_km, "arterial": roads.road_class == 0},
+        "road_edge": {"open": sim.router.open, "length_km": roads.length_km, "arterial": roads.road_class == 0,
+                      "clearable": sim.road_clearable & ~sim.router.open, "claimed": ~work.free("clear_road")},
         "switch": {"closed": net.switch_closed, "operable": net.switch_toggle_feasible(),
-                   "claimed": sim.switch_claim >= 0, "travel_10h": np.where(np.isfinite(t_sw), t_sw / 10.0, 10.0),
+                   "claimed": ~work.free("switch"), "travel_10h": np.where(np.isfinite(t_sw), t_sw / 10.0, 10.0),
                    "gain_mw": net.switch_gain_kw()[:, 0] / 1000.0,
                    "gain_critical_mw": net.switch_gain_kw()[:, 1] / 1000.0,
-                   "gain_two_step_mw": net.switch_gain_kw()[:, 2] / 1000.0},
+                   "gain_two_step_mw": net.switch_gain_kw()[:, 2] / 1000.0, "remote": sim.switch_remote},
+        "fuse": {"blown": net.blown, "refusable": net.fuse_refusable(), "claimed": ~work.free("refuse"),
+                 "travel_10h": sim.fuse_travel_h(k) / 10.0, "gain_mw": net.fuse_gain_kw()[:, 0] / 1000.0,
+                 "gain_critical_mw": net.fuse_gain_kw()[:, 1] / 1000.0},
+        "section": {"energized": net.sections_on(), "expected_energized": net.expected_on(),
+                    "known_damage": np.bincount(topo.comp_section[net.known & (topo.comp_section >= 0)],
+                                                minlength=topo.n_sections) / comps.n,
+                    "patrolled": sim.patrolled, "length_km": topo.section_length_km,
+                    "load_mw": topo.section_load_kw / 1000.0,
+                    "travel_10h": np.where(np.isfinite(t_p), t_p / 10.0, 10.0), "claimed": ~work.free("patrol")},
         "crew": {"x": roads.xy_km[nodes, 0] / across, "y": roads.xy_km[nodes, 1] / across,
                  **{f"status_{s.name.lower()}": sim.status == s for s in CrewStatus},
                  **{f"skill_{n}": sim.skills[:, i] for i, n in enumerate(CLASS_NAMES)},
+                 **{f"type_{n}": sim.fleet.type_index == i for i, n in enumerate(TYPE_NAMES)},
+                 "arrived": sim.fleet.arrival_h <= sim.t,
                  "remaining_shift_12h": np.array([sim.remaining_shift_h(j) for j in range(sim.K)]) / 12.0,
                  "on_shift": sim.on_shift, "self": np.arange(sim.K) == k,
                  "task_left_12h": np.where(np.isin(sim.status, busy), sim.task_end_h - sim.t, 0.0) / 12.0,
@@ -129,7 +151,7 @@ def _expect_blocks(sim, k):
                    "tickets_share": float(np.sum(sc.damaged & (sc.confirm_h <= sim.t))) / comps.n,
                    "rho": float(sc.rho(sim.t)), "clock_sin": np.sin(2 * np.pi * clock / 24),
                    "clock_cos": np.cos(2 * np.pi * clock / 24), "daylight": float(7 <= clock < 19),
-                   "due_share": len(due) / sim.K},
+                   "due_share": len(due) / sim.K, "on_shift_share": sim.on_shift.sum() / sim.K},
     }
     return e, nodes
 
@@ -187,7 +209,11 @@ def test_scale_constants_are_the_single_source(sim, monkeypatch):
 def test_static_graph_edges(sim, feeder):
     g = ObservationBuilder(sim).graph_edges()
     assert set(g) == {("bus", "feeder", "bus"), ("component", "on", "bus"), ("component", "at", "road"),
-                      ("road", "segment", "road"), ("switch", "is", "component")}
+                      ("road", "segment", "road"), ("switch", "is", "component"), ("fuse", "is", "component"),
+                      ("section", "at", "bus")}
+    assert g[("fuse", "is", "component")].shape == (2, 0)  # this feeder has no fuse
+    heads = g[("section", "at", "bus")]
+    assert {feeder.buses[b].name for b in heads[1]} == {"S", "A", "B", "D"}  # the bus nearest the source of each
     assert all(a.dtype == np.int64 and a.shape[0] == 2 for a in g.values())
     bus = lambda n: feeder.bus_index[n]  # noqa: E731
     bb = {tuple(e) for e in g[("bus", "feeder", "bus")].T.tolist()}
@@ -209,9 +235,10 @@ def test_static_graph_edges(sim, feeder):
 def test_state_vector_size_and_privileged_content(sim, feeder):
     b = ObservationBuilder(sim)
     n_c = len(NAMES)
-    size = feeder.n_buses * 4 + n_c * 4 + K * len(FEATURES["crew"]) + 2 * 2 + len(FEATURES["global"])
-    assert len(FEATURES["crew"]) == 2 + len(CrewStatus) + len(CLASS_NAMES) + 5 == 21
-    assert b.state_size() == size == 5 * 4 + 40 + 42 + 4 + 11
+    nk = len(FEATURES["crew"])
+    size = feeder.n_buses * 4 + n_c * 4 + K * nk + 2 * 2 + 0 + len(FEATURES["global"])
+    assert nk == 2 + len(CrewStatus) + len(CLASS_NAMES) + len(TYPE_NAMES) + 6 == 28
+    assert b.state_size() == size == 5 * 4 + 40 + 2 * 28 + 4 + 0 + 12
     st = b.state()
     assert st.shape == (size,) and st.dtype == np.float32
     obs = b.observe(1)["observation"]
@@ -226,13 +253,13 @@ def test_state_vector_size_and_privileged_content(sim, feeder):
     np.testing.assert_allclose(comp[:, 3], net.marginal_value_kw() / 1000.0, rtol=1e-6)
     assert comp[NAMES.index("xfmr:C"), 0] == 1 and comp[NAMES.index("xfmr:C"), 1] == 0
     o += 4 * n_c
-    crew = st[o:o + K * 21].reshape(K, 21)
+    crew = st[o:o + K * nk].reshape(K, nk)
     assert crew[:, _col("crew", "self")].tolist() == [0, 0]             # the critic is nobody
     np.testing.assert_allclose(np.delete(crew, _col("crew", "self"), 1),
                                np.delete(obs["crew"], _col("crew", "self"), 1))
-    o += K * 21
+    o += K * nk
     assert st[o:o + 4].tolist() == [0.0, 0.0, 0.0, 0.0]               # both switches open, none claimed
-    np.testing.assert_allclose(st[o + 4:], obs["global"])
+    np.testing.assert_allclose(st[o + 4:], obs["global"])  # (no fuse: no blown flags between)
 
 
 def test_spaces_match_the_blocks(sim):

@@ -82,11 +82,13 @@ def test_env_info_is_static_and_unprivileged(e):
     u = e.unwrapped
     assert set(info) == {"feeder", "agents", "n_crews", "n_components", "n_switches", "hold", "ret", "graph_edges",
                          "component_xy_km", "component_class", "road_xy_km", "component_road_node",
-                         "territory_across_km", "switch_op_h"}
+                         "territory_across_km", "switch_op_h", "layout", "remote_op_h", "refuse_h",
+                         "patrol_speed_kmph", "join_factor"}
     assert info["feeder"] == "ieee13" and info["agents"] == ("crew_0", "crew_1", "crew_2") and info["n_crews"] == 3
-    n_c, n_s = u.feeder.components.n, len(u.feeder.switch_names)
+    n_c, n_s = u.feeder.components.n, len(u.feeder.topology.switch_names)
     assert (info["n_components"], info["n_switches"]) == (n_c, n_s)
-    assert (info["hold"], info["ret"]) == (n_c + n_s, n_c + n_s + 1)
+    L = u.layout
+    assert info["layout"] == L and (info["hold"], info["ret"]) == (L.n_actions - 2, L.n_actions - 1)
     assert info["territory_across_km"] == 6.0 and info["switch_op_h"] == SimConfig().switch_op_h
     assert info["graph_edges"] is u.graph_edges()
     np.testing.assert_array_equal(info["component_road_node"], u.feeder.roads.component_node)
