@@ -27,6 +27,7 @@ import networkx as nx
 import numpy as np
 
 from .io import FeederFormatError, Table, read_table
+from .opendss.cache import resolve_feeder_path
 
 __all__ = [
     "Bus", "Branch", "Load", "Capacitor", "ProtectiveDevice", "Depot", "FeederSettings",
@@ -113,6 +114,8 @@ class FeederSettings:
         customers_per_kw: customers per kW of load where loads.csv gives none [0.25].
         line_ampacity_a: line rating where lines.csv gives no ``ampacity_a`` [400].
         road_spacing_km: block size of the road grid; 0 means ``territory_across_km / 10`` [0].
+        source_v_pu: voltage magnitude held at the source bus, pu (an imported circuit's Vsource
+            ``pu``) [1.0]; ``PowerFlowLimits.source_v_pu`` overrides it when set.
     """
 
     name: str
@@ -121,6 +124,7 @@ class FeederSettings:
     customers_per_kw: float = 0.25
     line_ampacity_a: float = 400.0
     road_spacing_km: float = 0.0
+    source_v_pu: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -285,8 +289,10 @@ class Feeder:
 # ===================================================================== loading
 
 def builtin_feeders() -> tuple[str, ...]:
+    """Names of the feeders shipped in ``marl_restore/grid/data`` (CSV folders and OpenDSS feeder folders)."""
     root = resources.files("marl_restore.grid") / "data"
-    return tuple(sorted(p.name for p in root.iterdir() if p.is_dir() and (p / "buses.csv").is_file()))
+    return tuple(sorted(p.name for p in root.iterdir()
+                        if p.is_dir() and ((p / "buses.csv").is_file() or (p / "opendss.csv").is_file())))
 
 
 @functools.lru_cache(maxsize=16)
@@ -295,23 +301,28 @@ def _load_cached(folder: str) -> Feeder:
 
 
 def load_feeder(name_or_path: str | Path) -> Feeder:
-    """Load a built-in feeder by name (``"ieee13"``, ``"ieee123"``) or a feeder folder.
+    """Load a built-in feeder by name (``"ieee13"``, ``"ieee123"``, ``"ieee8500"``), a feeder folder
+    or an OpenDSS master file (``"path/to/Master.dss"``).
+
+    An OpenDSS circuit (a ``.dss`` file, or a folder with ``opendss.csv`` and no ``buses.csv``)
+    is imported once into a cached feeder folder (:mod:`marl_restore.grid.opendss`) and read from it.
 
     Raises:
-        FeederFormatError: the folder is malformed (the message names file, row and problem).
-        FileNotFoundError: neither a built-in name nor an existing folder.
+        FeederFormatError: the folder is malformed (the message names file, row and problem), or
+            the OpenDSS circuit does not compile, has no source or is not radial.
+        FileNotFoundError: neither a built-in name nor an existing folder or ``.dss`` file.
     """
     if isinstance(name_or_path, Feeder):
         return name_or_path
     text = str(name_or_path)
-    if text.lower() in builtin_feeders() and not Path(text).is_dir():
+    if text.lower() in builtin_feeders() and not Path(text).exists():
         folder = Path(str(resources.files("marl_restore.grid") / "data" / text.lower()))
     else:
         folder = Path(text)
-        if not folder.is_dir():
-            raise FileNotFoundError(
-                f"feeder {text!r} is neither a built-in feeder ({', '.join(builtin_feeders())}) nor a folder")
-    return _load_cached(str(folder.resolve()))
+        if not folder.is_dir() and not (folder.is_file() and folder.suffix.lower() == ".dss"):
+            raise FileNotFoundError(f"feeder {text!r} is neither a built-in feeder ({', '.join(builtin_feeders())}) "
+                                    "nor a folder nor an OpenDSS .dss file")
+    return _load_cached(str(resolve_feeder_path(folder.resolve())))
 
 
 def _nodes_count(tab: Table, row: int, rec: dict, col: str = "n_phases") -> int:
