@@ -536,17 +536,26 @@ def _load_folder(folder: Path) -> Feeder:
                                    0.0, False, r_pu, x_pu, kva_eq, tap, tuple(m[1] for m in members)))
 
     # ---- radiality and connectivity in the normal state
-    g = nx.Graph()
-    g.add_nodes_from(b.name for b in buses)
+    # (a union-find forest: linear in the feeder size, where a path search per branch was quadratic)
+    root = {b.name: b.name for b in buses}
+
+    def find(x: str) -> str:
+        while root[x] != x:
+            root[x] = root[root[x]]
+            x = root[x]
+        return x
+
     for br in branches:
         if br.normally_open:
             continue
-        if g.has_edge(br.from_bus, br.to_bus) or nx.has_path(g, br.from_bus, br.to_bus):
+        a, b = find(br.from_bus), find(br.to_bus)
+        if a == b:
             rowno = groups[br.elements[0] if br.elements[0] in groups else f"bank:{br.name.lower()}"][0][0]
             raise btab.error(rowno, f"branch {br.name!r} closes a loop: the feeder is not radial in its normal "
                                     "state (mark a tie switch normally_open=true)")
-        g.add_edge(br.from_bus, br.to_bus)
-    unreached = [b.name for b in buses if not nx.has_path(g, sources[0], b.name)]
+        root[a] = b
+    src_root = find(sources[0])
+    unreached = [b.name for b in buses if find(b.name) != src_root]
     if unreached:
         raise btab.error(None, f"{len(unreached)} bus(es) are not connected to source {sources[0]!r} in the normal "
                                f"state: {', '.join(unreached[:8])}")

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order
+from scipy.sparse.linalg import splu
 
 from .feeder import S_BASE_KVA
 
@@ -193,22 +194,58 @@ class _FeederData:
 
 @dataclass
 class _Tree:
+    """The supply tree of one energized configuration.
+
+    Columns are the used branches in BFS order of their child bus. ``B = I - C`` with
+    ``C[c, d] = 1`` when branch ``c`` feeds the from-side of branch ``d``; it is triangular, and one
+    sparse LU of it (``lu``) gives the subtree sums ``B^-1 x`` (flows) and the path sums
+    ``B^-T x`` (voltage drops) in linear time and memory. The dense path matrix ``M``
+    (``M[j, c] = 1`` when branch ``c`` lies on the path from the source to bus row ``j``) is
+    built only on request.
+    """
+
     on: np.ndarray          # energized bus mask
     used: np.ndarray        # branch indices in the tree (one per non-source energized bus)
     child: np.ndarray       # bus fed by each used branch
     parent: np.ndarray      # bus feeding each used branch
     direction: np.ndarray   # (n_branches,) +1/-1/0
-    M: np.ndarray           # (n_on, n_used) path matrix over energized buses
-    on_idx: np.ndarray      # indices of energized buses (rows of M)
-    load_row: np.ndarray    # row of M for each load (-1 when its bus is de-energized)
+    on_idx: np.ndarray      # indices of energized buses (rows), BFS order, the source first
+    load_row: np.ndarray    # row of each load (-1 when its bus is de-energized)
     T: np.ndarray           # cumulative t^2 product per energized bus
     coef: np.ndarray        # drop coefficient c / (a T_parent) of each used branch
     r: np.ndarray
     x: np.ndarray
+    lu: object              # scipy SuperLU of B (natural order: no fill-in)
+    child_row: np.ndarray   # row of each used branch's child bus
+
+    def subtree_sum(self, p_rows: np.ndarray) -> np.ndarray:
+        """Per used branch: the sum of ``p_rows`` (one value per row) over the buses it feeds."""
+        if not len(self.used):
+            return np.zeros(0)
+        return self.lu.solve(np.ascontiguousarray(p_rows[self.child_row], dtype=float))
+
+    def path_sum(self, x_cols: np.ndarray) -> np.ndarray:
+        """Per row: the sum of ``x_cols`` (one value per used branch) on the path from the source."""
+        out = np.zeros(len(self.on_idx))
+        if len(self.used):
+            out[self.child_row] = self.lu.solve(np.ascontiguousarray(x_cols, dtype=float), trans="T")
+        return out
+
+    @property
+    def M(self) -> np.ndarray:
+        """The dense path matrix (n_on, n_used); quadratic memory, built on each request."""
+        n = len(self.used)
+        out = np.zeros((len(self.on_idx), n))
+        if n:
+            out[self.child_row] = self.lu.solve(np.eye(n), trans="T")  # column c: path sums of e_c
+        return out
 
 
 _DATA: "weakref.WeakKeyDictionary[object, _FeederData]" = weakref.WeakKeyDictionary()
 _CACHE_MAX = 4096
+#: the tree cache holds at most this many bus rows in all (a 4096-tree cache of a 2500-bus
+#: feeder would be a gigabyte); 4096 trees for feeders up to 244 buses
+_CACHE_ROWS = 1_000_000
 
 
 def _data(feeder) -> _FeederData:
@@ -244,12 +281,12 @@ def _build_tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarra
     used = vals.ravel().astype(np.int64) - 1
     direction = np.zeros(d.nl, np.int64)
     direction[used] = np.where(ends[used, 0] == par, 1, -1)
-    # rows of M: energized buses in BFS order; columns: used branches in the order of their child
+    # rows: energized buses in BFS order; columns: used branches in the order of their child
     row_of = np.full(d.nb, -1, np.int64)
     row_of[order] = np.arange(n_on)
-    M = np.zeros((n_on, n_on - 1))
+    n_used = n_on - 1
     col_of_child = np.full(d.nb, -1, np.int64)
-    col_of_child[kids] = np.arange(n_on - 1)
+    col_of_child[kids] = np.arange(n_used)
     # A branch fed from its from-bus: W_to = t^2 (W_from - 2 d); fed from its to-bus (a
     # regulator walked backwards through a tie): W_from = W_to / t^2 - 2 d, with d = r P + x Q
     # of the flow in the fed direction. So W_child = a W_parent - 2 c d with (a, c) = (t^2, t^2)
@@ -258,17 +295,22 @@ def _build_tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarra
     t2 = d.t2[used]
     a_mul = np.where(fwd, t2, 1.0 / t2)
     c_mul = np.where(fwd, t2, 1.0)
+    # B = I - C, C[pb(c), c] = 1 for the branch pb(c) feeding branch c's parent bus (BFS: pb(c) < c)
+    pb = col_of_child[par]
+    inner = np.flatnonzero(pb >= 0)
+    B = sp.csc_matrix((np.r_[np.ones(n_used), -np.ones(len(inner))],
+                       (np.r_[np.arange(n_used), pb[inner]], np.r_[np.arange(n_used), inner])), shape=(n_used, n_used))
+    lu = splu(B, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True}) if n_used else None
+    child_row = row_of[kids]
     T = np.ones(n_on)
-    # BFS order: the parent's row is complete when the child is visited (done once per tree)
-    for c, (j, i) in enumerate(zip(kids, par)):
-        rj, ri = row_of[j], row_of[i]
-        M[rj] = M[ri]
-        M[rj, c] = 1.0
-        T[rj] = T[ri] * a_mul[c]
+    tree = _Tree(on.copy(), used, kids, par, direction, order, row_of[d.load_bus], T, np.zeros(0), d.r[used],
+                 d.x[used], lu, child_row)
+    if n_used:
+        T[:] = np.exp(tree.path_sum(np.log(a_mul)))   # cumulative products along the paths
+        T[0] = 1.0
     # with U = W / T: U_child = U_parent - 2 d c / (a T_parent)
-    coef = c_mul / (a_mul * T[row_of[par]])
-    load_row = row_of[d.load_bus]
-    return _Tree(on.copy(), used, kids, par, direction, M, order, load_row, T, coef, d.r[used], d.x[used])
+    tree.coef = c_mul / (a_mul * T[row_of[par]])
+    return tree
 
 
 def _tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarray) -> _Tree:
@@ -276,7 +318,7 @@ def _tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarray) -> 
     t = d.trees.get(key)
     if t is None:
         t = _build_tree(feeder, d, on, switch_closed)
-        if len(d.trees) >= _CACHE_MAX:
+        if len(d.trees) >= min(_CACHE_MAX, max(16, _CACHE_ROWS // max(d.nb, 1))):
             d.trees.pop(next(iter(d.trees)))
         d.trees[key] = t
     return t
@@ -354,10 +396,10 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     rows = t.load_row[served]
     np.add.at(p, rows, d.load_p[served] * load_scale)
     np.add.at(q, rows, d.load_q[served] * load_scale)
-    Pb = p @ t.M            # (n_used,) downstream sums
-    Qb = q @ t.M
+    Pb = t.subtree_sum(p)   # (n_used,) downstream sums
+    Qb = t.subtree_sum(q)
     drop = (t.r * Pb + t.x * Qb) * t.coef
-    U = v0 * v0 - 2.0 * (t.M @ drop)
+    U = v0 * v0 - 2.0 * t.path_sum(drop)
     W = U * t.T
     v = np.full(nb, np.nan)
     v[t.on_idx] = np.sqrt(np.maximum(W, 0.0))

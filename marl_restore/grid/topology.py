@@ -53,6 +53,16 @@ class EnergizedState:
     served_mask: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class _ReachInfo:
+    reached: np.ndarray     # bool per section
+    trip_of: np.ndarray     # root section tripped by a fault in each section (-1: the whole feeder)
+    tin: np.ndarray         # depth-first entry number per reached section (-1 otherwise)
+    tout: np.ndarray        # depth-first exit number
+    by_tin: np.ndarray      # section at each entry number
+    component: np.ndarray   # component of each section over the closed devices
+
+
 class Topology:
     """Sections and devices of one feeder; see the module docstring."""
 
@@ -110,6 +120,9 @@ class Topology:
             self._sec_adj[a].append((d, int(b)))
             self._sec_adj[b].append((d, int(a)))
         self._reach_cache: dict[bytes, tuple[np.ndarray, np.ndarray, list[int]]] = {}
+        self._info_cache: dict[bytes, _ReachInfo] = {}
+        self._dev_a = self.device_sections[:, 0].astype(np.int64) if len(dev_branch) else np.zeros(0, np.int64)
+        self._dev_b = self.device_sections[:, 1].astype(np.int64) if len(dev_branch) else np.zeros(0, np.int64)
 
     # ----------------------------------------------------------------- reachability
     def _device_closed(self, switch_closed: np.ndarray) -> np.ndarray:
@@ -151,40 +164,88 @@ class Topology:
         a, b = self.device_sections[d]
         return int(a if b == s else b)
 
+    def _info(self, switch_closed: np.ndarray) -> "_ReachInfo":
+        """Per switch state (cached): the supply tree of sections with what step 3 needs, in arrays.
+
+        ``trip_of[s]``: the section just below the nearest protective device on the path from ``s``
+        up to the source (``s`` itself if its feeding device is protective), -1 when the path
+        reaches the source section without one (a fault there blacks the whole feeder out).
+        ``tin``/``tout``: depth-first entry/exit numbers, so that ``t`` lies below ``r`` exactly when
+        ``tin[r] <= tin[t] < tout[r]``. ``component``: connected component of each section over
+        the closed devices (two sections in one component: closing a switch between them makes a loop).
+        """
+        sw = np.asarray(switch_closed, bool)
+        key = sw.tobytes()
+        hit = self._info_cache.get(key)
+        if hit is not None:
+            return hit
+        reached, parent, order = self.reach(sw)
+        n = self.n_sections
+        par_sec = np.full(n, -1, np.int64)
+        trip_of = np.full(n, -1, np.int64)
+        kids: list[list[int]] = [[] for _ in range(n)]
+        for s in order[1:]:
+            d = parent[s]
+            a, b = self.device_sections[d]
+            p = int(a if b == s else b)
+            par_sec[s] = p
+            kids[p].append(s)
+            trip_of[s] = s if self.device_protective[d] else trip_of[p]
+        tin = np.full(n, -1, np.int64)
+        tout = np.full(n, -1, np.int64)
+        by_tin = np.full(len(order), -1, np.int64)
+        clock = 0
+        stack = [(self.source_section, 0)]
+        while stack:  # iterative depth-first numbering of the reached sections
+            x, i = stack.pop()
+            if i == 0:
+                tin[x] = clock
+                by_tin[clock] = x
+                clock += 1
+            if i < len(kids[x]):
+                stack.append((x, i + 1))
+                stack.append((kids[x][i], 0))
+            else:
+                tout[x] = clock
+        closed = self._device_closed(sw)
+        e = self.device_sections[closed]
+        adj = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)) if len(e) else sp.csr_matrix((n, n))
+        component = connected_components(adj, directed=False)[1].astype(np.int64)
+        info = _ReachInfo(reached, trip_of, tin, tout, by_tin, component)
+        if len(self._info_cache) < 4096:
+            self._info_cache[key] = info
+        return info
+
     def energized_sections(self, faulted_sections: Iterable[int], switch_closed: np.ndarray) -> np.ndarray:
-        """Energized flag per section given the faulted sections (step 3 of the module docstring)."""
-        reached, parent, order = self.reach(switch_closed)
-        tripped_below: set[int] = set()  # sections whose feeding protective device tripped
-        dead_all = False
-        for s in set(int(x) for x in faulted_sections):
-            if not reached[s]:
-                continue
-            cur = s
-            while True:
-                d = parent[cur]
-                if d < 0:  # fault in the source section: the whole feeder is out
-                    dead_all = True
-                    break
-                if self.device_protective[d]:
-                    tripped_below.add(cur)
-                    break
-                cur = self._parent_section(cur, parent)
-            if dead_all:
-                break
-        if dead_all:
+        """Energized flag per section given the faulted sections (step 3 of the module docstring).
+
+        Linear in the number of sections: every reached fault trips the root section ``trip_of``
+        of its protective device, and a section is dead when it lies below a tripped root.
+        """
+        info = self._info(switch_closed)
+        f = faulted_sections if isinstance(faulted_sections, np.ndarray) else np.fromiter(
+            (int(x) for x in faulted_sections), np.int64)
+        f = np.asarray(f, np.int64)
+        f = f[info.reached[f]] if len(f) else f
+        if not len(f):
+            return info.reached.copy()
+        roots = info.trip_of[f]
+        if (roots < 0).any():  # a fault in the source section (or no protective device above it)
             return np.zeros(self.n_sections, bool)
-        energ = reached.copy()
-        if tripped_below:
-            for s in order:  # BFS order: parents come before children
-                if s in tripped_below:
-                    energ[s] = False
-                elif parent[s] >= 0 and not energ[self._parent_section(s, parent)]:
-                    energ[s] = False
+        m = len(info.by_tin)
+        diff = np.zeros(m + 1, np.int64)
+        np.add.at(diff, info.tin[roots], 1)
+        np.add.at(diff, info.tout[roots], -1)
+        dead = info.by_tin[np.cumsum(diff[:m]) > 0]
+        energ = info.reached.copy()
+        energ[dead] = False
         return energ
 
     def faulted_sections(self, damaged: np.ndarray) -> np.ndarray:
         sec = self.comp_section[np.asarray(damaged, bool) & ~self.comp_is_service]
-        return np.unique(sec)
+        mark = np.zeros(self.n_sections, bool)
+        mark[sec] = True
+        return np.flatnonzero(mark)
 
     def state(self, damaged: np.ndarray, switch_closed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(bus_energized, load_served)`` masks for a damage mask over components."""
@@ -202,19 +263,12 @@ class Topology:
     # ----------------------------------------------------------------- switching
     def closing_keeps_radial(self, switch_closed: np.ndarray, s: int) -> bool:
         """Whether closing switch ``s`` keeps every closed-device path a tree (no loop)."""
-        closed = self._device_closed(np.asarray(switch_closed, bool))
-        a, b = self.device_sections[self.switch_device[s]]
-        seen = {int(a)}
-        queue = deque([int(a)])
-        while queue:
-            x = queue.popleft()
-            for d, t in self._sec_adj[x]:
-                if closed[d] and t not in seen:
-                    if t == b:
-                        return False
-                    seen.add(t)
-                    queue.append(t)
-        return True
+        d = self.switch_device[s]
+        a, b = self._dev_a[d], self._dev_b[d]
+        if a == b:
+            return True
+        return bool(self._info(np.asarray(switch_closed, bool)).component[a] != self._info(
+            np.asarray(switch_closed, bool)).component[b])
 
     def is_radial(self, switch_closed: np.ndarray) -> bool:
         """Whether the closed-device section graph is a forest."""

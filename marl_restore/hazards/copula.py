@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ndtr
 
+from marl_restore.hazards.field import EXACT_MAX_SITES, sample_exponential_field
 from marl_restore.hazards.flood import cholesky_jitter, pairwise_distance_km
 
 __all__ = ["copula_correlation", "sample_correlated_bernoulli"]
@@ -30,6 +31,9 @@ def sample_correlated_bernoulli(rng: np.random.Generator, p, xy_km, ell_km,
                                 size=None) -> np.ndarray:
     """Correlated Bernoulli indicators with marginals ``p`` via a Gaussian copula.
 
+    The latent field is drawn exactly (Cholesky) up to ``EXACT_MAX_SITES`` sites and by the
+    circulant-embedding grid draw of :mod:`marl_restore.hazards.field` above.
+
     Args:
         rng: Random generator.
         p: Marginal probabilities, shape (n,), in [0, 1].
@@ -43,12 +47,16 @@ def sample_correlated_bernoulli(rng: np.random.Generator, p, xy_km, ell_km,
     p = np.asarray(p, dtype=float)
     if p.ndim != 1 or not np.all((p >= 0) & (p <= 1)):
         raise ValueError(f"p must be a 1-D array in [0, 1], got {p}")
-    corr = copula_correlation(xy_km, ell_km)
-    if corr.shape[0] != p.shape[0]:
-        raise ValueError(f"p has {p.shape[0]} sites but xy_km has {corr.shape[0]}")
+    n_sites = len(np.atleast_2d(np.asarray(xy_km, dtype=float)))
+    if n_sites != p.shape[0]:
+        raise ValueError(f"p has {p.shape[0]} sites but xy_km has {n_sites}")
     k = 1 if size is None else int(size)
     if k < 0:
         raise ValueError(f"size must be >= 0 or None, got {size}")
-    z = rng.standard_normal((k, p.shape[0])) @ cholesky_jitter(corr).T
+    if n_sites > EXACT_MAX_SITES:  # a utility feeder: the grid draw (hazards/field.py)
+        z = np.atleast_2d(sample_exponential_field(rng, xy_km, ell_km, k))
+    else:
+        corr = copula_correlation(xy_km, ell_km)
+        z = rng.standard_normal((k, p.shape[0])) @ cholesky_jitter(corr).T
     out = ndtr(z) < p
     return out[0] if size is None else out

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .field import EXACT_MAX_SITES, sample_exponential_field
+
 __all__ = [
     "pairwise_distance_km",
     "exponential_covariance",
@@ -63,6 +65,9 @@ def cholesky_jitter(cov: np.ndarray) -> np.ndarray:
 def sample_gp_m(rng: np.random.Generator, xy_km, sigma_m, ell_km, size=None) -> np.ndarray:
     """Zero-mean GP draws with exponential covariance at the sites.
 
+    Exact (Cholesky) up to ``EXACT_MAX_SITES`` sites, the circulant-embedding grid draw of
+    :mod:`marl_restore.hazards.field` above.
+
     Args:
         rng: Random generator.
         xy_km: Site coordinates (km), shape (n, 2).
@@ -73,6 +78,10 @@ def sample_gp_m(rng: np.random.Generator, xy_km, sigma_m, ell_km, size=None) -> 
     Returns:
         Perturbation (m).
     """
+    if len(_points(xy_km)) > EXACT_MAX_SITES:  # a utility feeder: the grid draw (hazards/field.py)
+        if not sigma_m >= 0:
+            raise ValueError(f"sigma_m must be >= 0, got {sigma_m}")
+        return sigma_m * sample_exponential_field(rng, xy_km, ell_km, size)
     cov = exponential_covariance(xy_km, sigma_m, ell_km)
     n = cov.shape[0]
     k = 1 if size is None else int(size)

@@ -80,15 +80,34 @@ class HeteroEncoder(nn.Module):
             for n in norms.values():
                 n.reset_parameters()
 
-    def forward(self, x_dict: dict[str, Tensor], edge_index_dict: dict, edge_attr_dict: dict | None = None
-                ) -> dict[str, Tensor]:
+    def forward(self, x_dict: dict[str, Tensor], edge_index_dict: dict, edge_attr_dict: dict | None = None,
+                out_types: tuple[str, ...] | None = None) -> dict[str, Tensor]:
+        """Embeddings of every node type; with ``out_types``, only those types are exact after the
+        last round (its messages into the other types are skipped: an actor that needs component
+        and crew embeddings only saves about a quarter of the work on a large feeder)."""
         h = {t: torch.relu(self.inp[t](x_dict[t])) for t in self.node_types}
         ei = {et: edge_index_dict[et] for et in MESSAGE_EDGE_TYPES if et in edge_index_dict}
         ea = {et: edge_attr_dict[et] for et in EDGE_ATTR_TYPES if edge_attr_dict and et in edge_attr_dict}
-        for hc, norms in zip(self.convs, self.norms):
-            out = hc(h, ei, edge_attr_dict=ea) if ea else hc(h, ei)
+        for i, (hc, norms) in enumerate(zip(self.convs, self.norms)):
+            if out_types is not None and i == len(self.convs) - 1:
+                out = self._last_round(hc, h, ei, ea, out_types)
+            else:
+                out = hc(h, ei, edge_attr_dict=ea) if ea else hc(h, ei)
             h = {t: norms[t](h[t] + torch.relu(out[t])) if t in out else h[t] for t in self.node_types}
         return h
+
+    @staticmethod
+    def _last_round(hc: HeteroConv, h: dict, ei: dict, ea: dict, out_types) -> dict[str, Tensor]:
+        """``hc(h, ei)`` restricted to the edge types into ``out_types`` (HeteroConv's sum aggregation)."""
+        parts: dict[str, list[Tensor]] = {}
+        for et, conv in hc.convs.items():
+            src, _, dst = et
+            if dst not in out_types or et not in ei:
+                continue
+            x = h[src] if src == dst else (h[src], h[dst])
+            y = conv(x, ei[et], edge_attr=ea[et]) if et in ea else conv(x, ei[et])
+            parts.setdefault(dst, []).append(y)
+        return {t: torch.stack(v).sum(0) if len(v) > 1 else v[0] for t, v in parts.items()}
 
     def __repr__(self) -> str:
         return f"{self.__class__.__name__}(hidden={self.hidden}, layers={self.layers}, conv={self.conv!r})"

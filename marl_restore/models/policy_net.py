@@ -95,11 +95,32 @@ class RestorationPolicyNet(nn.Module):
         value = self.critic(emb, batch, gx, crew_self, new_h)
         return PolicyOutput(logits, mask, lengths, value, new_h)
 
+    def policy(self, data: HeteroData | Batch, h: Tensor) -> PolicyOutput:
+        """The actor alone (``value`` is nan): the same logits as :meth:`forward` with the critic and
+        the last round's messages into bus and road nodes skipped."""
+        x = data.x_dict
+        emb = self.encoder(x, data.edge_index_dict, data.edge_attr_dict, out_types=("component", "crew"))
+        gx = data.global_x
+        B = gx.shape[0]
+        crew = data["crew"]
+        self_idx = crew.self_index + (crew.ptr[:-1] if getattr(crew, "ptr", None) is not None else 0)
+        crew_self = emb["crew"][self_idx]
+        new_h = self.memory(torch.cat([crew_self, gx], -1), h)
+        ctx = torch.cat([crew_self, new_h], -1)
+        comp, sw = data["component"], data["switch"]
+        cb, sb = node_batch(comp), node_batch(sw)
+        sw_comp = data[SWITCH_EDGE].edge_index[1]
+        comp_l, sw_l, special = self.actor(ctx, emb["component"], comp.x, cb, emb["component"][sw_comp], sw.x, sb)
+        logits, mask, lengths = assemble_actions(comp_l, cb, node_counts(comp, B), sw_l, sb, node_counts(sw, B),
+                                                 special, data.action_mask)
+        return PolicyOutput(logits, mask, lengths, gx.new_full((B,), float("nan")), new_h)
+
     @torch.no_grad()
     def act(self, data: HeteroData | Batch, h: Tensor, greedy: bool = False, temperature: float = 1.0,
-            generator: torch.Generator | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Actions (B,), their log-probs (B,), values (B,) and new GRU states (B, G)."""
-        out = self(data, h)
+            generator: torch.Generator | None = None, with_value: bool = True
+            ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Actions (B,), their log-probs (B,), values (B,; nan unless ``with_value``) and new GRU states (B, G)."""
+        out = self(data, h) if with_value else self.policy(data, h)
         a, logp = select_actions(out.logits, out.mask, greedy, temperature, generator)
         return a, logp, out.value, out.h
 
@@ -139,7 +160,8 @@ class GraphPolicy:
     def act(self, observation: dict, agent: str) -> int:
         k = int(str(agent).rsplit("_", 1)[-1])
         data = self.builder.build(observation, k)
-        a, _, _, h = self.net.act(data, self.h[k:k + 1], self.greedy, self.temperature, self.generator)
+        a, _, _, h = self.net.act(data, self.h[k:k + 1], self.greedy, self.temperature, self.generator,
+                                  with_value=False)
         self.h[k] = h[0]
         return int(a[0])
 

@@ -209,6 +209,14 @@ def read_circuit(cc: CompiledCircuit) -> DssCircuit:
             element of an unsupported kind carries power (the file and element named).
     """
     d = cc.dss
+    # protective devices and switch controls must not act in the snapshot (a fuse could blow in
+    # its control loop): they are read with their enabled state and disabled for the solution
+    device_enabled: dict[str, bool] = {}
+    for cls, api in (("Fuse", d.Fuses), ("Recloser", d.Reclosers), ("Relay", d.Relays), ("SwtControl", d.SwtControls)):
+        for low in api.AllNames():
+            d.Circuit.SetActiveElement(f"{cls}.{low}")
+            device_enabled[f"{cls}.{low}".lower()] = bool(d.CktElement.Enabled())
+            d.CktElement.Enabled(False)
     try:
         d.Solution.Solve()
     except Exception as exc:  # DSSException
@@ -402,8 +410,7 @@ def read_circuit(cc: CompiledCircuit) -> DssCircuit:
     for cls, api in (("Fuse", d.Fuses), ("Recloser", d.Reclosers), ("Relay", d.Relays), ("SwtControl", d.SwtControls)):
         for low in api.AllNames():
             api.Name(low)
-            d.Circuit.SetActiveElement(f"{cls}.{low}")
-            if not d.CktElement.Enabled():
+            if not device_enabled.get(f"{cls}.{low}".lower(), True):
                 continue
             target = api.SwitchedObj() or (api.MonitoredObj() if hasattr(api, "MonitoredObj") else "")
             if not target:
@@ -423,5 +430,5 @@ def read_circuit(cc: CompiledCircuit) -> DssCircuit:
                                   units=int(d.LineCodes.Units()), rmatrix=tuple(d.LineCodes.Rmatrix()),
                                   xmatrix=tuple(d.LineCodes.Xmatrix()), cmatrix=tuple(d.LineCodes.Cmatrix()))
 
-    return DssCircuit(d.Circuit.Name(), cc.master, cc.files, source, float(src_pu), float(src_kv), buses, branches,
+    return DssCircuit(el_name("circuit", d.Circuit.Name()), cc.master, cc.files, source, float(src_pu), float(src_kv), buses, branches,
                       loads, caps, devices, converged, codes, notes)
