@@ -39,7 +39,7 @@ import weakref
 import numpy as np
 
 from .feeder import S_BASE_KVA
-from .powerflow import resolve_state
+from .powerflow import PowerFlowLimits, lindistflow, resolve_state
 
 __all__ = ["to_pandapower", "run_ac", "MIN_REGULATOR_VK_PERCENT"]
 
@@ -120,7 +120,7 @@ def _apply_state(feeder, net, meta, sw, on, served, load_scale: float, source_v_
 
 
 def to_pandapower(feeder, switch_closed=None, load_served=None, *, bus_energized=None, damaged=None,
-                  load_scale: float = 1.0, source_v_pu: float = 1.0):
+                  load_scale: float = 1.0, source_v_pu: float | None = None):
     """A pandapower net of the balanced equivalent in one configuration (see the module docstring).
 
     Arguments as for :func:`~.powerflow.lindistflow`. The net's element order follows the
@@ -130,6 +130,7 @@ def to_pandapower(feeder, switch_closed=None, load_served=None, *, bus_energized
     """
     base, meta = _base(feeder)
     net = copy.deepcopy(base)
+    source_v_pu = feeder.settings.source_v_pu if source_v_pu is None else source_v_pu
     sw, on, served = resolve_state(feeder, switch_closed, load_served, bus_energized, damaged)
     _apply_state(feeder, net, meta, sw, on, served, load_scale, source_v_pu)
     net["branch_map"] = list(meta["kinds"])
@@ -146,38 +147,50 @@ def _base(feeder):
     return hit
 
 
-def _runpp_once(net) -> None:
+def _runpp_once(net, init_vm_pu=None) -> None:
     import pandapower as pp
 
+    init = dict(init="flat") if init_vm_pu is None else dict(init_vm_pu=init_vm_pu, init_va_degree=0.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            pp.runpp(net, numba=True, init="flat", calculate_voltage_angles=True)
+            pp.runpp(net, numba=True, calculate_voltage_angles=True, **init)
         except ImportError:  # numba unavailable
-            pp.runpp(net, numba=False, init="flat", calculate_voltage_angles=True)
+            pp.runpp(net, numba=False, calculate_voltage_angles=True, **init)
 
 
-def _runpp(net, reg_rows) -> bool:
-    """Run the power flow; returns whether the regulator reactance floor was needed."""
+def _runpp(net, reg_rows, init_vm_pu=None) -> bool:
+    """Run the power flow; returns whether the regulator reactance floor was needed.
+
+    From a flat start first; then with the regulator floor; then (``init_vm_pu``, the LinDistFlow
+    voltages) from the LinDistFlow point: with several regulators in cascade and their published
+    0.1 % impedances (IEEE 8500) the flat start is too far from the solution for Newton-Raphson.
+    """
     from pandapower.powerflow import LoadflowNotConverged
 
     try:
         _runpp_once(net)
         return False
     except LoadflowNotConverged:
-        if not len(reg_rows):
+        if not len(reg_rows) and init_vm_pu is None:
             raise
-    vk = net.trafo.loc[reg_rows, "vk_percent"].copy()
-    net.trafo.loc[reg_rows, "vk_percent"] = np.maximum(vk.to_numpy(), MIN_REGULATOR_VK_PERCENT)
-    try:
-        _runpp_once(net)
-    finally:
-        net.trafo.loc[reg_rows, "vk_percent"] = vk
-    return True
+    if len(reg_rows):
+        vk = net.trafo.loc[reg_rows, "vk_percent"].copy()
+        net.trafo.loc[reg_rows, "vk_percent"] = np.maximum(vk.to_numpy(), MIN_REGULATOR_VK_PERCENT)
+        try:
+            _runpp_once(net)
+            return True
+        except LoadflowNotConverged:
+            if init_vm_pu is None:
+                raise
+        finally:
+            net.trafo.loc[reg_rows, "vk_percent"] = vk
+    _runpp_once(net, init_vm_pu)
+    return False
 
 
 def run_ac(feeder, switch_closed=None, load_served=None, *, bus_energized=None, damaged=None,
-           load_scale: float = 1.0, source_v_pu: float = 1.0) -> dict:
+           load_scale: float = 1.0, source_v_pu: float | None = None) -> dict:
     """AC power flow of one configuration with pandapower.
 
     Returns a dict with
@@ -192,6 +205,7 @@ def run_ac(feeder, switch_closed=None, load_served=None, *, bus_energized=None, 
         pandapower.powerflow.LoadflowNotConverged: the Newton-Raphson did not converge.
     """
     net, meta = _base(feeder)
+    source_v_pu = feeder.settings.source_v_pu if source_v_pu is None else source_v_pu
     sw, on, served = resolve_state(feeder, switch_closed, load_served, bus_energized, damaged)
     _apply_state(feeder, net, meta, sw, on, served, load_scale, source_v_pu)
     nb, nl = feeder.n_buses, feeder.n_branches
@@ -201,7 +215,9 @@ def run_ac(feeder, switch_closed=None, load_served=None, *, bus_energized=None, 
                converged=False)
     if not on[feeder.bus_index[feeder.source_bus]]:
         return out
-    out["regulator_vk_floored"] = _runpp(net, meta["reg_rows"])
+    ldf = lindistflow(feeder, sw, served, PowerFlowLimits(source_v_pu=source_v_pu), bus_energized=on,
+                      load_scale=load_scale)
+    out["regulator_vk_floored"] = _runpp(net, meta["reg_rows"], np.nan_to_num(ldf.v_pu, nan=1.0))
     v[:] = net.res_bus.vm_pu.to_numpy()[meta["bus"]]
     v[~on] = np.nan
     ends = feeder.branch_ends

@@ -116,6 +116,9 @@ class FeederSettings:
         road_spacing_km: block size of the road grid; 0 means ``territory_across_km / 10`` [0].
         source_v_pu: voltage magnitude held at the source bus, pu (an imported circuit's Vsource
             ``pu``) [1.0]; ``PowerFlowLimits.source_v_pu`` overrides it when set.
+        loss_sweeps: add DistFlow's loss terms to LinDistFlow by this many fixed-point sweeps
+            (0: plain, lossless LinDistFlow) [0]. For heavily loaded feeders (IEEE 8500 loses 10 %
+            of its power in its lines), where the lossless voltages are too high.
     """
 
     name: str
@@ -125,6 +128,7 @@ class FeederSettings:
     line_ampacity_a: float = 400.0
     road_spacing_km: float = 0.0
     source_v_pu: float = 1.0
+    loss_sweeps: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)

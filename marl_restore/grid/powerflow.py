@@ -76,20 +76,32 @@ class PowerFlowLimits:
     ratings use the 400 A line ampacity (OpenDSS ``normamps``); 1.5 is the OpenDSS emergency
     rating (``emergamps`` = 600 A). The intact trunks carry 1.36 (ieee13) and 1.33 (ieee123)
     of the 400 A rating, so 1.0 would make the intact feeders infeasible."""
-    source_v_pu: float = 1.0
-    """Voltage magnitude held at the source bus, pu."""
+    source_v_pu: float | None = None
+    """Voltage magnitude held at the source bus, pu; ``None`` (default) takes the feeder's
+    ``settings.source_v_pu`` (1.0 for ieee13 and ieee123, the Vsource's 1.05 for ieee8500)."""
+    phase_check: bool = True
+    """Refuse a configuration that feeds a bus through fewer phases than it has (a phase-starved
+    bus: e.g. ieee123's single-phase tie Sw8 back-feeding the three-phase area behind Sw4). The
+    balanced equivalent would serve all its load; the unbalanced solution (OpenDSS) leaves the
+    missing phases dead. No normal state of the built-in feeders has a starved bus."""
 
     def validate(self) -> "PowerFlowLimits":
         """Raise ValueError naming the first bad field; return self when all are valid."""
         for f in fields(self):
             v = getattr(self, f.name)
+            if (f.name == "source_v_pu" and v is None) or f.name == "phase_check":
+                continue
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"PowerFlowLimits.{f.name} = {v!r} must be a positive finite number")
         if self.v_min_pu >= self.v_max_pu:
             raise ValueError(f"PowerFlowLimits.v_min_pu = {self.v_min_pu} must be below v_max_pu = {self.v_max_pu}")
-        if not 0.5 <= self.source_v_pu <= 1.5:
+        if self.source_v_pu is not None and not 0.5 <= self.source_v_pu <= 1.5:
             raise ValueError(f"PowerFlowLimits.source_v_pu = {self.source_v_pu} must lie in [0.5, 1.5]")
         return self
+
+    def source_for(self, feeder) -> float:
+        """The source voltage used for ``feeder``: this field, else the feeder's setting."""
+        return float(feeder.settings.source_v_pu if self.source_v_pu is None else self.source_v_pu)
 
 
 DEFAULT_LIMITS = PowerFlowLimits()
@@ -121,6 +133,9 @@ class LinDistFlowResult:
     load_served: np.ndarray
     feeder: object = field(repr=False)
     source_v_pu: float = 1.0
+    phase_starved: np.ndarray | None = None
+    """Per bus: energized through a path with fewer phases than the bus has (see
+    ``PowerFlowLimits.phase_check``)."""
 
     @property
     def served_kw(self) -> float:
@@ -139,8 +154,9 @@ class LinDistFlowResult:
     def feasible(self, limits: PowerFlowLimits | None = None) -> bool:
         lim = DEFAULT_LIMITS if limits is None else limits
         v = self.v_pu[self.bus_energized]
+        starved = lim.phase_check and self.phase_starved is not None and bool(self.phase_starved.any())
         return bool(np.all(v >= lim.v_min_pu) and np.all(v <= lim.v_max_pu)
-                    and np.all(self.loading <= lim.max_loading))
+                    and np.all(self.loading <= lim.max_loading)) and not starved
 
     def violations(self, limits: PowerFlowLimits | None = None) -> list[str]:
         """Human-readable violations, worst first within each kind (buses, then branches)."""
@@ -164,6 +180,10 @@ class LinDistFlowResult:
             s = math.hypot(self.p_kw[k], self.q_kvar[k])
             out.append(f"branch {br.name} ({br.from_bus}-{br.to_bus}): loading {self.loading[k]:.3f} "
                        f"({s:.0f} of {br.rating_kva:.0f} kVA) > max_loading {lim.max_loading}")
+        if lim.phase_check and self.phase_starved is not None and self.phase_starved.any():
+            idx = np.flatnonzero(self.phase_starved)
+            out.append(f"{len(idx)} bus(es) fed through fewer phases than they have: "
+                       + ", ".join(f.buses[i].name for i in idx[:8]) + (" ..." if len(idx) > 8 else ""))
         return out
 
 
@@ -178,6 +198,8 @@ class _FeederData:
         self.r = np.array([b.r_pu for b in feeder.branches], float)
         self.x = np.array([b.x_pu for b in feeder.branches], float)
         self.t2 = np.array([b.tap_pu ** 2 for b in feeder.branches], float)
+        self.nph_branch = np.array([b.n_phases for b in feeder.branches], np.int64)
+        self.nph_bus = np.array([b.n_phases for b in feeder.buses], np.int64)
         rating = np.array([b.rating_kva for b in feeder.branches], float)
         self.inv_rating = np.where(np.isfinite(rating) & (rating > 0), 1.0 / rating, 0.0)
         self.is_switch = np.array([b.kind == "switch" for b in feeder.branches], bool)
@@ -217,6 +239,9 @@ class _Tree:
     x: np.ndarray
     lu: object              # scipy SuperLU of B (natural order: no fill-in)
     child_row: np.ndarray   # row of each used branch's child bus
+    parent_row: np.ndarray = None   # row of each used branch's parent bus
+    send_mul: np.ndarray = None     # W at the impedance's sending end = W_parent * send_mul
+    starved: np.ndarray = None      # per row: a branch with fewer phases than the bus on its path
 
     def subtree_sum(self, p_rows: np.ndarray) -> np.ndarray:
         """Per used branch: the sum of ``p_rows`` (one value per row) over the buses it feeds."""
@@ -303,13 +328,23 @@ def _build_tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarra
     lu = splu(B, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True}) if n_used else None
     child_row = row_of[kids]
     T = np.ones(n_on)
+    # the branch impedance sits on the from side of the ideal tap: fed backwards, it sees W_to / t^2
     tree = _Tree(on.copy(), used, kids, par, direction, order, row_of[d.load_bus], T, np.zeros(0), d.r[used],
-                 d.x[used], lu, child_row)
+                 d.x[used], lu, child_row, row_of[par], np.where(fwd, 1.0, 1.0 / t2))
     if n_used:
         T[:] = np.exp(tree.path_sum(np.log(a_mul)))   # cumulative products along the paths
         T[0] = 1.0
     # with U = W / T: U_child = U_parent - 2 d c / (a T_parent)
     tree.coef = c_mul / (a_mul * T[row_of[par]])
+    # phase coverage: a bus with k phases is starved when a branch with fewer than k lies on its path
+    nph_row = d.nph_bus[order]
+    starved = np.zeros(n_on, bool)
+    if n_used:
+        nb_used = d.nph_branch[used]
+        for k in (1, 2):
+            thin = tree.path_sum((nb_used <= k).astype(float)) > 0.5
+            starved |= thin & (nph_row > k)
+    tree.starved = starved
     return tree
 
 
@@ -382,7 +417,7 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     """
     d = _data(feeder)
     sw, on, served = resolve_state(feeder, switch_closed, load_served, bus_energized, damaged)
-    v0 = DEFAULT_LIMITS.source_v_pu if limits is None else limits.source_v_pu
+    v0 = (DEFAULT_LIMITS if limits is None else limits).source_for(feeder)
     nb, nl = d.nb, d.nl
     if not on[d.source]:
         zb = np.zeros(nl)
@@ -401,6 +436,24 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     drop = (t.r * Pb + t.x * Qb) * t.coef
     U = v0 * v0 - 2.0 * t.path_sum(drop)
     W = U * t.T
+    sweeps = int(feeder.settings.loss_sweeps)
+    if sweeps and len(t.used):
+        # DistFlow with its loss terms (Baran & Wu 1989), by fixed-point sweeps from the LinDistFlow
+        # point: l = (P^2 + Q^2) / W_send on every used branch adds r l and x l to the flows of the
+        # branch and all above it, and W_child = a W_parent - c (2 (r P + x Q) - (r^2 + x^2) l)
+        p_c, q_c = p[t.child_row], q[t.child_row]
+        z2 = t.r * t.r + t.x * t.x
+        for _ in range(sweeps):
+            w_send = np.maximum(W[t.parent_row] * t.send_mul, 1e-6)
+            ell = (Pb * Pb + Qb * Qb) / w_send
+            Pb = t.lu.solve(p_c + t.r * ell)
+            Qb = t.lu.solve(q_c + t.x * ell)
+            drop = (t.r * Pb + t.x * Qb - 0.5 * z2 * ell) * t.coef
+            W_new = (v0 * v0 - 2.0 * t.path_sum(drop)) * t.T
+            done = np.max(np.abs(W_new - W)) < 1e-10
+            W = W_new
+            if done:
+                break
     v = np.full(nb, np.nan)
     v[t.on_idx] = np.sqrt(np.maximum(W, 0.0))
     pk = np.zeros(nl)
@@ -408,7 +461,9 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     pk[t.used] = Pb * S_BASE_KVA
     qk[t.used] = Qb * S_BASE_KVA
     loading = np.hypot(pk, qk) * d.inv_rating
-    return LinDistFlowResult(v, pk, qk, loading, t.direction, on, served, feeder, v0)
+    starved = np.zeros(nb, bool)
+    starved[t.on_idx] = t.starved
+    return LinDistFlowResult(v, pk, qk, loading, t.direction, on, served, feeder, v0, starved)
 
 
 def within_limits(feeder, switch_closed=None, load_served=None, limits: PowerFlowLimits | None = None,

@@ -265,8 +265,8 @@ class Topology:
         """Whether closing switch ``s`` keeps every closed-device path a tree (no loop)."""
         d = self.switch_device[s]
         a, b = self._dev_a[d], self._dev_b[d]
-        if a == b:
-            return True
+        if a == b:  # both ends in one section (a tie inside it, as IEEE 8500's WG127): a loop
+            return False
         return bool(self._info(np.asarray(switch_closed, bool)).component[a] != self._info(
             np.asarray(switch_closed, bool)).component[b])
 

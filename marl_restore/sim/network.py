@@ -22,7 +22,7 @@ def limits_ok(feeder, switch_closed, load_served, bus_energized, limits) -> bool
     (``lindistflow`` does not handle a tree without branches).
     """
     if int(np.sum(bus_energized)) <= 1:
-        return limits.v_min_pu <= limits.source_v_pu <= limits.v_max_pu
+        return limits.v_min_pu <= limits.source_for(feeder) <= limits.v_max_pu
     return within_limits(feeder, switch_closed, load_served, limits, bus_energized=bus_energized)
 
 

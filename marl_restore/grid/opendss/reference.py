@@ -163,14 +163,22 @@ class _Circuit:
         for n in d.Capacitors.AllNames():
             if caps.get(n.lower(), 1.0) <= 0.0:
                 self.caps_off.append(f"Capacitor.{n}")
-        # node -> (feeder bus, phase column)
-        names = [n.lower() for n in d.Circuit.AllNodeNames()]
-        self.node_bus = np.array([fb.get(n.split(".")[0], -1) for n in names], np.int64)
-        self.node_ph = np.array([int(n.split(".")[1]) - 1 if "." in n else -1 for n in names], np.int64)
-        self.node_ok = (self.node_bus >= 0) & (self.node_ph >= 0) & (self.node_ph <= 2)
+        self.fb = fb
+        self._node_names: tuple | None = None
         self.bus_kv_ln = np.array([b.kv_ll / math.sqrt(3.0) for b in feeder.buses])
         self.vsource = d.Vsources.AllNames()[0]
         self.undo: list[tuple] = []
+
+    def node_map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(feeder bus, phase column, valid)`` per node of ``AllNodeNames`` (its order changes when
+        elements are enabled or disabled, so it is read after every solution)."""
+        names = tuple(self.d.Circuit.AllNodeNames())
+        if names != self._node_names:
+            low = [n.lower() for n in names]
+            bus = np.array([self.fb.get(n.split(".")[0], -1) for n in low], np.int64)
+            ph = np.array([int(n.split(".")[1]) - 1 if "." in n else -1 for n in low], np.int64)
+            self._node_names, self._map = names, (bus, ph, (bus >= 0) & (ph >= 0) & (ph <= 2))
+        return self._map
 
     # ------------------------------------------------------------------ state changes (undone next call)
     def _set_enabled(self, el: str, on: bool) -> None:
@@ -269,8 +277,8 @@ def run_opendss(feeder, switch_closed=None, load_served=None, *, bus_energized=N
         raise dss_error(exc, ck.cc.master, "solve the configuration") from None
     converged = bool(d.Solution.Converged())
     mag = np.asarray(d.Circuit.AllBusMagPu(), float)
-    ok = ck.node_ok
-    v[ck.node_bus[ok], ck.node_ph[ok]] = mag[ok]
+    node_bus, node_ph, ok = ck.node_map()
+    v[node_bus[ok], node_ph[ok]] = mag[ok]
     v[~on] = np.nan
     v[v <= 0.0] = np.nan
     ends = feeder.branch_ends
