@@ -110,6 +110,9 @@ def main(argv=None) -> None:
             models = ["lindistflow"] + ([] if args.no_ac else ["pandapower"])
             for m in models:
                 e = res[m]
+                if not e.get("converged", True):
+                    print(f"{name:9s} {label[:44]:44s} {m:11s} (did not converge)")
+                    continue
                 v = [e[c] for c in cols]
                 print(f"{name:9s} {label[:44]:44s} {m:11s} {v[0]:8.4f} {v[1]:8.4f} {v[2]:11.4f} {v[3]:+9.4f} "
                       f"{v[4]:8.3f} {v[5]:8.3f} {v[6]:8.3f} {100 * v[7]:+6.1f}% {str(e['feasible'])[0]}/"

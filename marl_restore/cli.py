@@ -33,6 +33,33 @@ def _feeder(name: str):
         fail(str(exc))
 
 
+@app.command("import-dss")
+def import_dss_cmd(
+    master: Path = typer.Argument(..., help="the OpenDSS master file (e.g. Master.dss)"),
+    out: Path = typer.Option(..., help="feeder folder to write (must not exist unless --overwrite)"),
+    redirect: list[Path] = typer.Option([], help="a file compiled after the master (repeatable), e.g. Fuses.DSS"),
+    buscoords: Optional[Path] = typer.Option(None, help="bus coordinates file read after the master"),
+    keep_secondaries: bool = typer.Option(False, help="keep service transformers and secondary (triplex) networks"),
+    layout: str = typer.Option("error", help="error | tree: what to do when the circuit has no bus coordinates"),
+    sidecar: Optional[Path] = typer.Option(None, help="folder with settings.csv, critical_loads.csv, depots.csv, "
+                                                       "protection.csv to merge into the imported feeder"),
+    overwrite: bool = typer.Option(False, help="replace --out if it exists"),
+) -> None:
+    """Import an OpenDSS circuit into a feeder folder (docs/feeder_format.md) that you can then edit."""
+    from .grid import FeederFormatError, load_feeder
+    from .grid.opendss import DssSource, write_feeder_folder
+
+    try:
+        src = DssSource(master, tuple(redirect), buscoords, keep_secondaries, layout, sidecar=sidecar).validate()
+        folder = write_feeder_folder(src, out, overwrite=overwrite)
+        s = load_feeder(folder).summary()
+    except (FileNotFoundError, FileExistsError, FeederFormatError, ValueError) as exc:
+        fail(str(exc))
+    console.print(f"[bold]{s['name']}[/]: {s['buses']} buses, {s['branches']} branches, {s['loads']} loads "
+                  f"({s['total_load_kw']:.0f} kW), {s['components']} components, {s['switches']} switches; "
+                  f"written to {folder} (notes in {folder / 'IMPORT.md'})")
+
+
 @app.command()
 def feeders() -> None:
     """List the built-in feeders with their sizes."""
@@ -51,7 +78,7 @@ def feeders() -> None:
 
 @app.command()
 def scenario(
-    feeder: str = typer.Option("ieee123", help="built-in feeder name or a feeder folder"),
+    feeder: str = typer.Option("ieee123", help="built-in feeder name, a feeder folder or an OpenDSS .dss file"),
     family: str = typer.Option("hurricane", help="hurricane | flood | combined | shifted"),
     seed: int = typer.Option(0, min=0, help="scenario seed (see the seed splits in the README)"),
     plot: Optional[Path] = typer.Option(None, help="write a map of the scenario to this PNG file"),
@@ -149,7 +176,7 @@ def _metrics_table(title: str, summary: dict) -> Table:
 
 @app.command()
 def simulate(
-    feeder: str = typer.Option("ieee13", help="built-in feeder name or a feeder folder"),
+    feeder: str = typer.Option("ieee13", help="built-in feeder name, a feeder folder or an OpenDSS .dss file"),
     crews: int = typer.Option(3, min=1, help="number of crews K"),
     family: str = typer.Option("hurricane", help="hurricane | flood | combined | shifted"),
     seed: int = typer.Option(0, min=0, help="scenario seed"),
@@ -238,7 +265,7 @@ def train(
 
 @app.command("eval")
 def eval_cmd(
-    feeder: str = typer.Option("ieee13", help="built-in feeder name or a feeder folder"),
+    feeder: str = typer.Option("ieee13", help="built-in feeder name, a feeder folder or an OpenDSS .dss file"),
     crews: int = typer.Option(6, min=1, help="number of crews K"),
     methods: str = typer.Option("greedy-value,travel-aware,random", help="comma-separated policy names"),
     family: str = typer.Option("mixed", help="mixed | hurricane | flood | combined | shifted"),

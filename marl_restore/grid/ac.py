@@ -150,7 +150,8 @@ def _base(feeder):
 def _runpp_once(net, init_vm_pu=None) -> None:
     import pandapower as pp
 
-    init = dict(init="flat") if init_vm_pu is None else dict(init_vm_pu=init_vm_pu, init_va_degree=0.0)
+    init = dict(init="flat") if init_vm_pu is None else dict(init_vm_pu=init_vm_pu, init_va_degree=0.0,
+                                                            max_iteration=30)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:

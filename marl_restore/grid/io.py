@@ -30,6 +30,11 @@ class FeederFormatError(ValueError):
         where = f"{self.file}" + (f", row {row}" if row is not None else "")
         super().__init__(f"{where}: {problem}")
 
+    def __reduce__(self):
+        # rebuilt from the constructor's arguments, so that the error crosses process boundaries
+        # (evaluation workers) intact: pickle would otherwise call the class with the message only
+        return (self.__class__, (self.file, self.row, self.problem))
+
 
 @dataclass
 class Table:

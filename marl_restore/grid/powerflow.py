@@ -136,6 +136,9 @@ class LinDistFlowResult:
     phase_starved: np.ndarray | None = None
     """Per bus: energized through a path with fewer phases than the bus has (see
     ``PowerFlowLimits.phase_check``)."""
+    collapsed: bool = False
+    """The loss sweeps (``FeederSettings.loss_sweeps``) diverged: no solution near the LinDistFlow
+    point (voltage collapse); the result holds the last converging sweep and is infeasible."""
 
     @property
     def served_kw(self) -> float:
@@ -156,7 +159,7 @@ class LinDistFlowResult:
         v = self.v_pu[self.bus_energized]
         starved = lim.phase_check and self.phase_starved is not None and bool(self.phase_starved.any())
         return bool(np.all(v >= lim.v_min_pu) and np.all(v <= lim.v_max_pu)
-                    and np.all(self.loading <= lim.max_loading)) and not starved
+                    and np.all(self.loading <= lim.max_loading)) and not starved and not self.collapsed
 
     def violations(self, limits: PowerFlowLimits | None = None) -> list[str]:
         """Human-readable violations, worst first within each kind (buses, then branches)."""
@@ -180,6 +183,8 @@ class LinDistFlowResult:
             s = math.hypot(self.p_kw[k], self.q_kvar[k])
             out.append(f"branch {br.name} ({br.from_bus}-{br.to_bus}): loading {self.loading[k]:.3f} "
                        f"({s:.0f} of {br.rating_kva:.0f} kVA) > max_loading {lim.max_loading}")
+        if self.collapsed:
+            out.append("the DistFlow loss sweeps diverge: no power-flow solution (voltage collapse)")
         if lim.phase_check and self.phase_starved is not None and self.phase_starved.any():
             idx = np.flatnonzero(self.phase_starved)
             out.append(f"{len(idx)} bus(es) fed through fewer phases than they have: "
@@ -437,22 +442,27 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     U = v0 * v0 - 2.0 * t.path_sum(drop)
     W = U * t.T
     sweeps = int(feeder.settings.loss_sweeps)
+    collapsed = False
     if sweeps and len(t.used):
         # DistFlow with its loss terms (Baran & Wu 1989), by fixed-point sweeps from the LinDistFlow
         # point: l = (P^2 + Q^2) / W_send on every used branch adds r l and x l to the flows of the
         # branch and all above it, and W_child = a W_parent - c (2 (r P + x Q) - (r^2 + x^2) l)
         p_c, q_c = p[t.child_row], q[t.child_row]
         z2 = t.r * t.r + t.x * t.x
+        step = np.inf
         for _ in range(sweeps):
             w_send = np.maximum(W[t.parent_row] * t.send_mul, 1e-6)
             ell = (Pb * Pb + Qb * Qb) / w_send
-            Pb = t.lu.solve(p_c + t.r * ell)
-            Qb = t.lu.solve(q_c + t.x * ell)
-            drop = (t.r * Pb + t.x * Qb - 0.5 * z2 * ell) * t.coef
+            P_new = t.lu.solve(p_c + t.r * ell)
+            Q_new = t.lu.solve(q_c + t.x * ell)
+            drop = (t.r * P_new + t.x * Q_new - 0.5 * z2 * ell) * t.coef
             W_new = (v0 * v0 - 2.0 * t.path_sum(drop)) * t.T
-            done = np.max(np.abs(W_new - W)) < 1e-10
-            W = W_new
-            if done:
+            new_step = float(np.max(np.abs(W_new - W)))
+            if not np.all(np.isfinite(W_new)) or W_new.min() <= 0.25 or new_step > step:
+                collapsed = True  # the sweeps diverge: no power-flow solution near (voltage collapse)
+                break
+            Pb, Qb, W, step = P_new, Q_new, W_new, new_step
+            if step < 1e-10:
                 break
     v = np.full(nb, np.nan)
     v[t.on_idx] = np.sqrt(np.maximum(W, 0.0))
@@ -463,7 +473,7 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     loading = np.hypot(pk, qk) * d.inv_rating
     starved = np.zeros(nb, bool)
     starved[t.on_idx] = t.starved
-    return LinDistFlowResult(v, pk, qk, loading, t.direction, on, served, feeder, v0, starved)
+    return LinDistFlowResult(v, pk, qk, loading, t.direction, on, served, feeder, v0, starved, collapsed)
 
 
 def within_limits(feeder, switch_closed=None, load_served=None, limits: PowerFlowLimits | None = None,

@@ -115,8 +115,13 @@ def compare(feeder, *, switch_closed=None, damaged=None, load_scale: float = 1.0
     out = {"opendss": ref, "lindistflow": balanced_errors(ldf.v_pu, ldf.loading, served, ref, limits,
                                                           phase_starved=ldf.phase_starved)}
     if ac:
-        res = run_ac(feeder, switch_closed, damaged=damaged, load_scale=load_scale,
-                     source_v_pu=limits.source_for(feeder))
-        out["pandapower"] = balanced_errors(res["v_pu"], res["loading"], served, ref, limits)
-        out["pandapower"]["converged"] = bool(res["converged"])
+        from pandapower.powerflow import LoadflowNotConverged  # pandapower is a dependency; ac.py loads it lazily
+
+        try:
+            res = run_ac(feeder, switch_closed, damaged=damaged, load_scale=load_scale,
+                         source_v_pu=limits.source_for(feeder))
+            out["pandapower"] = balanced_errors(res["v_pu"], res["loading"], served, ref, limits)
+            out["pandapower"]["converged"] = bool(res["converged"])
+        except LoadflowNotConverged:
+            out["pandapower"] = {"converged": False}
     return out

@@ -317,12 +317,17 @@ def build_tables(ckt: DssCircuit, *, keep_secondaries: bool = False, layout: str
             row.update(length=0.001, length_unit="km", linecode="", r1_ohm_per_length_unit=br.r_ohm / 0.001,
                        x1_ohm_per_length_unit=br.x_ohm / 0.001, note=f"series reactor {br.element} as a 1 m line")
         else:
-            unit, length, scale = UNIT_NAMES.get(br.units, "none"), br.length, 1.0
-            if br.units in _TO_M:
+            units = br.units
+            if units == 0 and br.linecode.lower() in ckt.linecodes:  # no units on the line: its linecode's
+                units = ckt.linecodes[br.linecode.lower()]["units"]
+            br.units = units
+            unit, length, scale = UNIT_NAMES.get(units, "none"), br.length, 1.0
+            if units in _TO_M:
                 unit, length, scale = "m", br.length * _TO_M[br.units], 1.0 / _TO_M[br.units]
             if unit == "none" and br.kind == "line":
                 unit = "km"
-                notes.append(f"{br.element} has no length unit: its length {br.length:g} is read in km")
+                notes.append(f"{br.element}: OpenDSS reports no length unit (units=none): its length {br.length:g} "
+                             "is read in km")
             if br.kind == "switch":
                 row.update(length=length, length_unit=unit, linecode="",
                            r1_ohm_per_length_unit=_seq(br.rmatrix) * scale,
