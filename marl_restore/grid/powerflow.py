@@ -14,10 +14,21 @@ LinDistFlow (Baran & Wu 1989, linearised) on a radial network, per unit on
 Each call builds (or takes from a cache keyed by the energized-bus and switch-state bytes)
 the spanning tree of the energized closed network: BFS order from the source, the feeding
 branch of every bus and its orientation (a branch is walked ``to -> from`` when it is fed
-through a tie switch), the path matrix ``M`` (``M[j, b] = 1`` when branch ``b`` lies on the
-path from the source to bus ``j``) and the cumulative tap products. The numeric part is then
-two mat-vecs: ``P = M.T @ p``, and with ``U = W / T`` (``T`` = product of ``t^2`` from the
-source) ``U = W_0 - 2 M @ ((r P + x Q) * coef)`` with a per-branch coefficient that folds in the taps.
+through a tie switch), the cumulative tap products, and one sparse LU of the triangular matrix
+``B = I - C`` (``C[c, d] = 1`` when branch ``c`` feeds branch ``d``). With ``M`` the path matrix
+(``M[j, b] = 1`` when branch ``b`` lies on the path from the source to bus ``j``), the numeric part
+is ``P = M.T @ p = B^-1 p`` (subtree sums) and, with ``U = W / T`` (``T`` = product of ``t^2`` from
+the source), ``U = W_0 - 2 M @ ((r P + x Q) * coef) = W_0 - 2 B^-T (...)`` with a per-branch
+coefficient that folds in the taps: time and memory linear in the feeder size (a dense ``M`` of
+the 2,522-bus IEEE 8500 would be 51 MB per configuration). The tree cache holds at most
+``_CACHE_ROWS`` bus rows in all.
+
+With ``FeederSettings.loss_sweeps`` > 0 the loss terms of DistFlow are added by fixed-point
+sweeps on the same tree: ``l = (P^2 + Q^2) / W_send`` adds ``r l`` and ``x l`` to the flows of the
+branch and all above it, and ``W_child = a W_parent - c (2 (r P + x Q) - (r^2 + x^2) l)``; a
+diverging sweep (voltage collapse) marks the result infeasible (``collapsed``). The result also
+flags *phase-starved* buses (fed through a branch with fewer phases than they have), which the
+limits refuse (``PowerFlowLimits.phase_check``).
 
 Compared with the full AC power flow of :mod:`.ac` (pandapower 3.5) on the same equivalent,
 LinDistFlow overestimates voltages (it drops the loss terms, about 3 % of the head flow):
