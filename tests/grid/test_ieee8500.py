@@ -79,6 +79,29 @@ def test_intact_feasible_and_close_to_opendss(f8500):
     assert ref.loss_kw == pytest.approx(1210.0, rel=0.01)
 
 
+def test_switched_and_damaged_against_opendss(f8500):
+    """LinDistFlow (with the loss sweeps) and pandapower within 0.06 pu of every OpenDSS phase on a
+    switched and a damaged configuration (measured 0.043-0.054); served kW within 2 %."""
+    pytest.importorskip("pandapower")
+    from marl_restore.grid.opendss.compare import compare
+
+    f = f8500
+    pole = np.zeros(f.components.n, bool)
+    pole[f.components.names.index("pole:LN5502549-1:1")] = True
+    for kw, ac in ((dict(switch_closed={"L5437_48332_sw": False}), False), (dict(damaged=pole), True)):
+        res = compare(f, ac=ac, **kw)
+        assert res["opendss"].converged
+        for model in ("lindistflow",) + (("pandapower",) if ac else ()):
+            e = res[model]
+            assert e["dv_max"] < 0.06 and abs(e["served_err"]) < 0.02 and e["loading_err"] < 0.25, (kw, model, e)
+
+
+def test_single_phase_tie_transfer_is_refused(f8500):
+    f = f8500
+    ldf = lindistflow(f, {"V9111_48332_sw": False, "V7995_48332_sw": True})
+    assert not ldf.feasible() and ldf.phase_starved.sum() > 100
+
+
 def test_scenario_and_episode_speed(f8500):
     from marl_restore.envs import env
 

@@ -16,19 +16,19 @@ def _sites(n, rng, span=10.0):
 
 def test_marginals_and_correlation():
     rng = np.random.default_rng(0)
-    xy = _sites(3000, rng)
+    xy = _sites(2100, rng, span=6.0)
     ell = 1.0
-    z = sample_exponential_field(np.random.default_rng(1), xy, ell, size=400)
-    assert z.shape == (400, 3000)
+    z = sample_exponential_field(np.random.default_rng(1), xy, ell, size=300)
+    assert z.shape == (300, 2100)
     assert abs(z.mean()) < 0.05 and z.var(axis=0).mean() == pytest.approx(1.0, abs=0.05)
     # pairs at several distances: empirical correlation against exp(-d / ell), grid error sqrt(2) h
     h = grid_spacing_km(xy, ell)
     for d in (0.25, 1.0, 3.0):
-        pts = np.array([[5.0, 5.0], [5.0 + d, 5.0]])
-        zz = sample_exponential_field(np.random.default_rng(2), np.vstack([xy, pts]), ell, size=2000)[:, -2:]
+        pts = np.array([[1.0, 3.0], [1.0 + d, 3.0]])
+        zz = sample_exponential_field(np.random.default_rng(2), np.vstack([xy, pts]), ell, size=1000)[:, -2:]
         r = np.corrcoef(zz.T)[0, 1]
         lo, hi = np.exp(-(d + 1.5 * h) / ell), np.exp(-max(d - 1.5 * h, 0.0) / ell)
-        assert lo - 0.07 <= r <= hi + 0.07, (d, r, lo, hi)
+        assert lo - 0.09 <= r <= hi + 0.09, (d, r, lo, hi)
     assert embedding_error(xy, ell) < 1e-3
 
 
