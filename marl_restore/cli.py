@@ -1,17 +1,23 @@
 """The ``marl-restore`` command line.
 
-Subcommands import their heavy dependencies when they run, so ``marl-restore --help`` stays fast.
+Subcommands import their modules (and through them numpy, torch, pandas, ...) when they run, so
+``marl-restore --help`` stays fast: that is the reason for every function-local import here.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import sys
+import time
 from pathlib import Path
 from typing import Optional
 
 import typer
 from rich.console import Console
 from rich.table import Table
+
+from .workers import install_sigterm_as_interrupt, set_torch_threads
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Post-storm distribution restoration with multi-agent RL.")
@@ -22,6 +28,27 @@ err_console = Console(stderr=True, soft_wrap=True)
 def fail(message: str, code: int = 2) -> None:
     err_console.print(f"[bold red]error:[/] {message}")
     raise typer.Exit(code)
+
+
+def _writable_file(path: Path, option: str) -> Path:
+    """Check, before any work, that ``path`` can be written (its folder exists or can be made)."""
+    if path.is_dir():
+        fail(f"{option} {path}: is a folder; give a file name")
+    _writable_dir(path.parent, option, shown=path)
+    return path
+
+
+def _writable_dir(folder: Path, option: str, shown: Path | None = None) -> Path:
+    """Check, before any work, that files can be written in ``folder`` (made if missing)."""
+    shown = folder if shown is None else shown
+    probe = folder
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        fail(f"{option} {shown}: {probe} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        fail(f"{option} {shown}: {probe} is not writable")
+    return folder
 
 
 def _feeder(name: str):
@@ -84,13 +111,15 @@ def scenario(
     plot: Optional[Path] = typer.Option(None, help="write a map of the scenario to this PNG file"),
 ) -> None:
     """Sample one scenario and print its summary: damage by class, tickets per hour, roads, critical loads."""
-    import numpy as np
+    import numpy as np  # lazy: numpy: keeps --help fast
 
     from .grid import CLASS_NAMES, energized
     from .hazards import FAMILIES, sample_scenario
 
     if family not in FAMILIES:
         fail(f"unknown family {family!r}; choose one of {', '.join(FAMILIES)}")
+    if plot is not None:
+        _writable_file(plot, "--plot")
     fd = _feeder(feeder)
     sc = sample_scenario(fd, family, seed)
     hz = sc.hazard
@@ -147,30 +176,36 @@ def scenario(
         console.print(f"  map written to {plot_scenario(fd, sc, plot)}")
 
 
-def _use_checkpoint(path: Optional[Path]) -> None:
-    """Point the mappo policy (here and in worker processes) at a checkpoint file."""
-    if path is None:
-        return
-    if not path.is_file():
-        fail(f"checkpoint {path} does not exist")
-    import os
+def _policy_options(policy: str, checkpoint: Optional[Path], feeder_name: str) -> dict:
+    """Constructor arguments for ``policy`` from the command line, checked here (one-line errors)."""
+    if policy != "mappo":
+        if checkpoint is not None:
+            fail(f"--checkpoint is for the mappo method; {policy!r} takes none")
+        return {}
+    from .models.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
+    from .policies import pretrained_path, shipped_feeders
 
-    os.environ["MARL_RESTORE_CHECKPOINT"] = str(path.resolve())
+    if checkpoint is None:
+        if pretrained_path(feeder_name) is None:
+            fail(f"mappo: no policy ships for feeder {feeder_name!r} (shipped: {', '.join(shipped_feeders())}); "
+                 "give --checkpoint PATH")
+        return {}
+    try:
+        model_from_checkpoint(load_checkpoint(checkpoint), checkpoint)  # the network too: a forged size fails here
+    except (CheckpointError, FileNotFoundError, IsADirectoryError) as exc:
+        fail(f"--checkpoint {exc}")
+    return {"checkpoint": str(checkpoint.resolve())}
 
 
 def _metrics_table(title: str, summary: dict) -> Table:
+    from .policies import METRICS
+
     t = Table(title=title)
     t.add_column("metric")
     t.add_column("value", justify="right")
-    fmt = {"ens_mwh": ("ENS (MWh)", "{:.2f}"), "crit_t95_min": ("critical t95 (min)", "{:.0f}"),
-           "travel_km": ("travel (km)", "{:.1f}"), "idle_h": ("idle (crew-h)", "{:.1f}"),
-           "decisions": ("decisions", "{}"), "replans": ("replans", "{}"), "violations": ("violations", "{}"),
-           "repairs": ("repairs", "{}"), "switch_ops": ("switch operations", "{}"), "reroutes": ("re-routes", "{}"),
-           "hours": ("episode length (h)", "{:.1f}"), "runtime_ms_per_decision": ("policy ms / decision", "{:.3f}"),
-           "runtime_ms_per_replan": ("policy ms / replan", "{:.3f}"), "terminated": ("all restored", "{}")}
-    for key, (label, f) in fmt.items():
-        if key in summary:
-            t.add_row(label, f.format(summary[key]))
+    for m in METRICS:
+        if m.name in summary:
+            t.add_row(m.header, m.fmt.format(summary[m.name]))
     return t
 
 
@@ -180,17 +215,18 @@ def simulate(
     crews: int = typer.Option(3, min=1, help="number of crews K"),
     family: str = typer.Option("hurricane", help="hurricane | flood | combined | shifted"),
     seed: int = typer.Option(0, min=0, help="scenario seed"),
-    policy: str = typer.Option("random", help="policy name (random, hold, ...)"),
+    policy: str = typer.Option("random", help="policy name (random, hold, greedy-value, switch-greedy, mappo, ...)"),
     record: Optional[Path] = typer.Option(None, help="write the event and decision log to this .jsonl file"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for --policy mappo (default: the shipped one)"),
+    torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads for a learned policy"),
 ) -> None:
     """Run one episode with a policy, show progress and print the metrics."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn  # lazy: rich.progress: keeps --help fast
 
-    from .envs import EnvConfig, env as make_env
-    from .eval import available_policies, make_policy, run_episode
+    from .envs import env as make_env, make_config
     from .hazards import FAMILIES
+    from .policies import available_policies, make_policy, run_episode
     from .replay import record_episode
     from .sim import SimConfig
 
@@ -198,15 +234,16 @@ def simulate(
         fail(f"unknown family {family!r}; choose one of {', '.join(FAMILIES)}")
     if policy not in available_policies():
         fail(f"unknown policy {policy!r}; available: {', '.join(available_policies())}")
+    if record is not None:
+        _writable_file(record, "--record") if record.suffix == ".jsonl" else _writable_dir(record, "--record")
     fd = _feeder(feeder)
-    cfg = EnvConfig(feeder=feeder, n_crews=crews, family=family, sim=SimConfig(horizon_h=horizon_h))
     try:
-        cfg.validate()
+        cfg = make_config(feeder, family=family, sim=SimConfig(n_crews=crews, horizon_h=horizon_h)).validate()
     except ValueError as exc:
         fail(str(exc))
+    pol = make_policy(policy, **_policy_options(policy, checkpoint, fd.name))
+    set_torch_threads(torch_threads)
     e = make_env(config=cfg)
-    _use_checkpoint(checkpoint)
-    pol = make_policy(policy)
     options = {"scenario_seed": seed, "family": family}
     with Progress(TextColumn("[bold]simulating[/]"), BarColumn(), TextColumn("{task.completed:.1f} / {task.total:.0f} h"),
                   TimeElapsedColumn(), console=err_console, transient=True) as prog:
@@ -241,24 +278,25 @@ def train(
     entropy_coef: float = typer.Option(0.01, min=0.0, help="entropy bonus at the first update (decays to a tenth)"),
     value_coef: float = typer.Option(0.5, min=0.0, help="weight of the value loss (lower it when fine-tuning on a feeder with other returns)"),
     curriculum: bool = typer.Option(False, help="start with one family and fewer crews, then widen"),
-    eval_every: int = typer.Option(10, min=1, help="evaluate on validation seeds every N updates"),
+    eval_every: int = typer.Option(10, min=0, help="evaluate on validation seeds every N updates (0: never)"),
     eval_scenarios: int = typer.Option(8, min=1, help="validation scenarios per evaluation"),
     seed: int = typer.Option(0, min=0, help="training seed"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     init_from: Optional[Path] = typer.Option(None, help="start from this checkpoint's weights (fine-tuning)"),
 ) -> None:
     """Train the shared GNN policy with MAPPO; keeps the best validation checkpoint."""
+    from .models.checkpoint import CheckpointError  # lazy: loads torch
     from .train.cli import train_cli
 
     try:
-        best = train_cli(feeder=feeder, crews=crews, family=family, updates=updates, out=out, resume=resume,
+        best = train_cli(out=out, feeder=feeder, crews=crews, resume=resume, command=" ".join(sys.argv),
+                         init_from=str(init_from) if init_from else None, family=family, updates=updates,
                          workers=workers, episodes_per_update=episodes_per_update, seed=seed,
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
-                         eval_scenarios=eval_scenarios, horizon_h=horizon_h, command=" ".join(sys.argv),
-                         init_from=str(init_from) if init_from else None, expert=expert, dagger=dagger, lr=lr,
+                         eval_scenarios=eval_scenarios, horizon_h=horizon_h, expert=expert, dagger=dagger, lr=lr,
                          entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0,
                          value_coef=value_coef)
-    except (ValueError, FileExistsError, FileNotFoundError) as exc:
+    except (ValueError, FileExistsError, FileNotFoundError, CheckpointError) as exc:
         fail(str(exc))
     console.print(f"best checkpoint: {best}")
 
@@ -276,24 +314,42 @@ def eval_cmd(
     record_dir: Optional[Path] = typer.Option(None, help="record every episode as a replay file in this folder"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for the mappo method (default: the shipped one)"),
+    torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads per worker (learned policies)"),
+    resume: bool = typer.Option(False, help="skip the episodes an interrupted run with the same settings finished"),
+    html: bool = typer.Option(False, "--html", help="with --record-dir: also write an HTML viewer beside each replay"),
 ) -> None:
     """Run every method on exactly the same scenarios and report Table II-style statistics."""
-    import time
-
+    from .eval import EvalConfig, evaluate, save_results
     from .eval.report import format_frame, format_table
-    from .eval.runner import EvalConfig, evaluate, save_results
     from .eval.stats import format_paired, iqm_table, paired_comparison, per_family_table, summary_table
 
-    cfg = EvalConfig(feeder=feeder, n_crews=crews, methods=tuple(m.strip() for m in methods.split(",") if m.strip()),
-                     family=family, n_scenarios=scenarios, split=split, workers=workers, horizon_h=horizon_h,
-                     record_dir=str(record_dir) if record_dir else None)
+    if html and record_dir is None:
+        fail("--html writes a viewer beside each replay: give --record-dir too")
+    started = time.time()
+    names = tuple(m.strip() for m in methods.split(",") if m.strip())
+    _writable_dir(out, "--out")
+    if record_dir is not None:
+        _writable_dir(record_dir, "--record-dir")
+    fd = _feeder(feeder)
+    options = {m: o for m in names if (o := _policy_options(m, checkpoint if m == "mappo" else None, fd.name))}
+    if checkpoint is not None and "mappo" not in names:
+        fail("--checkpoint is for the mappo method, which is not in --methods")
+    cfg = EvalConfig(feeder=feeder, n_crews=crews, methods=names, family=family, n_scenarios=scenarios, split=split,
+                     workers=workers, horizon_h=horizon_h, record_dir=str(record_dir) if record_dir else None,
+                     policy_options=options, torch_threads=torch_threads)
     try:
         cfg.validate()
     except ValueError as exc:
         fail(str(exc))
-    _use_checkpoint(checkpoint)
     t0 = time.perf_counter()
-    df = evaluate(cfg, progress=True)
+    partial = out / "results.partial.jsonl"
+    try:
+        df = evaluate(cfg, progress=True, partial=partial, resume=resume)
+    except ValueError as exc:
+        fail(str(exc))
+    except KeyboardInterrupt:
+        fail(f"interrupted; the finished episodes are kept in {partial}: run the same command with --resume to "
+             "continue", code=130)
     wall = time.perf_counter() - t0
     paths = save_results(df, cfg, out)
     console.print(format_table(summary_table(df), title=f"{feeder}, K={crews}, {family}, {scenarios} scenarios "
@@ -305,7 +361,25 @@ def eval_cmd(
                                title="ENS (MWh) interquartile mean [95% bootstrap CI]")[0])
     if len(cfg.methods) > 1:
         console.print(format_frame(format_paired(paired_comparison(df, "ens_mwh")), title="Paired ENS comparison")[0])
-    console.print(f"wall time {wall:.1f} s; results in {paths['csv'].parent if 'csv' in paths else out}")
+    console.print(f"wall time {wall:.1f} s; results in {paths['results'].parent}")
+    if html:
+        _write_viewers(record_dir, since=started - 1.0)
+
+
+def _write_viewers(record_dir: Path, since: float) -> None:
+    """An HTML viewer beside each replay in ``record_dir`` written since ``since`` (this run's)."""
+    from rich.progress import track  # lazy: rich.progress: keeps --help fast
+
+    from .replay import ReplayFormatError
+    from .replay.viewer import ViewerError, write_viewer
+
+    fresh = [p for p in sorted(record_dir.glob("*.jsonl")) if p.stat().st_mtime >= since]
+    try:
+        for p in track(fresh, description="viewers", console=err_console, transient=True):
+            write_viewer([p])
+    except (ReplayFormatError, ViewerError) as exc:
+        fail(str(exc))
+    console.print(f"{len(fresh)} HTML viewers written beside the replays in {record_dir}")
 
 
 @app.command()
@@ -319,10 +393,21 @@ def replay(
     """Inspect a recorded episode: summary and timeline, one crew, the state at a time, a Gantt chart."""
     from .replay import ReplayFormatError, load_replay
 
+    if at is not None and not (math.isfinite(at) and at >= 0):
+        fail(f"--at {at}: give a time in hours >= 0")
+    if plot is not None:
+        _writable_file(plot, "--plot")
     try:
         rep = load_replay(file)
-    except (ReplayFormatError, FileNotFoundError) as exc:
+    except (ReplayFormatError, FileNotFoundError, IsADirectoryError) as exc:
         fail(str(exc))
+    try:
+        _show_replay(rep, agent, at, plot, limit)
+    except (KeyError, TypeError, ValueError) as exc:  # a well-formed file whose records do not fit together
+        fail(f"{file}: the replay's records are inconsistent ({type(exc).__name__}: {exc})")
+
+
+def _show_replay(rep, agent, at, plot, limit) -> None:
     h = rep.header
     console.print(f"[bold]{h['feeder']}[/] · {h['family']} · seed {h['scenario_seed']} · {h.get('label', '')} · "
                   f"K={h.get('n_crews')} · version {h.get('library_version')}")
@@ -367,11 +452,34 @@ def replay(
         console.print(f"  Gantt chart written to {rep.plot(plot)}")
 
 
-def main() -> None:  # console-script entry point
+@app.command()
+def view(
+    files: list[Path] = typer.Argument(..., help="a recorded episode (.jsonl), or two of one scenario to compare"),
+    out: Optional[Path] = typer.Option(None, help="HTML file to write (default: beside the first replay, .html)"),
+    feeder: Optional[str] = typer.Option(None, help="feeder folder, when the replay's feeder is not built in"),
+) -> None:
+    """Write a self-contained HTML viewer of an episode (map, crews, served load, Gantt, decisions)."""
+    from .replay import ReplayFormatError
+    from .replay.viewer import ViewerError, write_viewer
+
     try:
-        app()
-    except KeyboardInterrupt:
+        path = write_viewer(files, out, feeder=feeder)
+    except (ReplayFormatError, ViewerError, FileNotFoundError) as exc:
+        fail(str(exc))
+    console.print(f"viewer written to {path} ({path.stat().st_size / 1e6:.2f} MB); open it in a browser")
+
+
+def main() -> None:  # console-script entry point
+    """Run the CLI; every error, usage errors included, is one line on stderr and a non-zero exit."""
+    install_sigterm_as_interrupt()
+    try:
+        rc = app(standalone_mode=False)
+    except typer.TyperException as exc:  # a bad option value or a missing argument
+        err_console.print(f"[bold red]error:[/] {' '.join(exc.format_message().split())} (see --help)")
+        sys.exit(getattr(exc, "exit_code", 2))
+    except (KeyboardInterrupt, typer.Abort):
         sys.exit(130)
+    sys.exit(rc if isinstance(rc, int) else 0)
 
 
 if __name__ == "__main__":

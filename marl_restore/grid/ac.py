@@ -40,6 +40,7 @@ import numpy as np
 
 from .feeder import S_BASE_KVA
 from .powerflow import PowerFlowLimits, lindistflow, resolve_state
+from .supply_tree import feeder_arrays, supply_tree
 
 __all__ = ["to_pandapower", "run_ac", "MIN_REGULATOR_VK_PERCENT"]
 
@@ -52,7 +53,7 @@ MIN_REGULATOR_VK_PERCENT = 0.1
 
 
 def _build(feeder, source_v_pu: float = 1.0):
-    import pandapower as pp
+    import pandapower as pp  # lazy: pandapower is slow to import (AC checks only)
 
     net = pp.create_empty_network(name=feeder.name, sn_mva=S_BASE_KVA / 1000.0)
     bus_pp = [pp.create_bus(net, vn_kv=b.kv_ll, name=b.name) for b in feeder.buses]
@@ -148,7 +149,7 @@ def _base(feeder):
 
 
 def _runpp_once(net, init_vm_pu=None) -> None:
-    import pandapower as pp
+    import pandapower as pp  # lazy: pandapower is slow to import (AC checks only)
 
     init = dict(init="flat") if init_vm_pu is None else dict(init_vm_pu=init_vm_pu, init_va_degree=0.0,
                                                             max_iteration=30)
@@ -167,7 +168,7 @@ def _runpp(net, reg_rows, init_vm_pu=None) -> bool:
     voltages) from the LinDistFlow point: with several regulators in cascade and their published
     0.1 % impedances (IEEE 8500) the flat start is too far from the solution for Newton-Raphson.
     """
-    from pandapower.powerflow import LoadflowNotConverged
+    from pandapower.powerflow import LoadflowNotConverged  # lazy: as above
 
     try:
         _runpp_once(net)
@@ -222,9 +223,7 @@ def run_ac(feeder, switch_closed=None, load_served=None, *, bus_energized=None, 
     v[:] = net.res_bus.vm_pu.to_numpy()[meta["bus"]]
     v[~on] = np.nan
     ends = feeder.branch_ends
-    from .powerflow import _data, _tree
-
-    direction = _tree(feeder, _data(feeder), on, sw).direction
+    direction = supply_tree(feeder, on, sw).direction
     # Switch flows are not reported by pandapower for bus-bus switches; recover them from the
     # tree: flow into a switch = flow out of the switch's downstream side.
     flows = {}
@@ -257,10 +256,8 @@ def run_ac(feeder, switch_closed=None, load_served=None, *, bus_energized=None, 
 
 def _switch_flows(feeder, net, meta, sw, on, served, load_scale, pk, qk, loading) -> None:
     """Flows through closed switches: power balance of the subtree below each switch."""
-    from .powerflow import _data, _tree
-
-    d = _data(feeder)
-    t = _tree(feeder, d, on, sw)
+    d = feeder_arrays(feeder)
+    t = supply_tree(feeder, on, sw)
     sw_cols = [c for c, k in enumerate(t.used) if meta["kinds"][k][0] == "switch"]
     if not sw_cols:
         return
@@ -287,8 +284,8 @@ def _switch_flows(feeder, net, meta, sw, on, served, load_scale, pk, qk, loading
         # flow in at the supply end minus the flow delivered at the child end = loss
         p[j] += pk[k] - _delivered(net, meta, k, t.direction[k], "p")
         q[j] += qk[k] - _delivered(net, meta, k, t.direction[k], "q")
-    P = p @ t.M
-    Q = q @ t.M
+    P = t.subtree_sum(p)
+    Q = t.subtree_sum(q)
     for c in sw_cols:
         k = t.used[c]
         pk[k], qk[k] = P[c], Q[c]

@@ -11,17 +11,13 @@ LinDistFlow (Baran & Wu 1989, linearised) on a radial network, per unit on
   2 (r P + x Q)``: a fixed tap bucks in reverse;
 * loads are constant PQ, capacitors constant Q (their kvar at 1 pu).
 
-Each call builds (or takes from a cache keyed by the energized-bus and switch-state bytes)
-the spanning tree of the energized closed network: BFS order from the source, the feeding
-branch of every bus and its orientation (a branch is walked ``to -> from`` when it is fed
-through a tie switch), the cumulative tap products, and one sparse LU of the triangular matrix
-``B = I - C`` (``C[c, d] = 1`` when branch ``c`` feeds branch ``d``). With ``M`` the path matrix
-(``M[j, b] = 1`` when branch ``b`` lies on the path from the source to bus ``j``), the numeric part
-is ``P = M.T @ p = B^-1 p`` (subtree sums) and, with ``U = W / T`` (``T`` = product of ``t^2`` from
-the source), ``U = W_0 - 2 M @ ((r P + x Q) * coef) = W_0 - 2 B^-T (...)`` with a per-branch
-coefficient that folds in the taps: time and memory linear in the feeder size (a dense ``M`` of
-the 2,522-bus IEEE 8500 would be 51 MB per configuration). The tree cache holds at most
-``_CACHE_ROWS`` bus rows in all.
+Each call takes the supply tree of the configuration from :mod:`.supply_tree` (cached, keyed
+by the energized-bus and switch-state bytes): BFS order from the source, the feeding branch of
+every bus and its orientation, the cumulative tap products and a sparse LU of the tree. With
+``M`` the path matrix (``M[j, b] = 1`` when branch ``b`` lies on the path from the source to bus
+``j``) the numeric part is ``P = M.T @ p`` (``tree.subtree_sum``), and with ``U = W / T`` (``T`` =
+product of ``t^2`` from the source) ``U = W_0 - 2 M @ ((r P + x Q) * coef)`` (``tree.path_sum``)
+with a per-branch coefficient that folds in the taps; both are linear in the feeder size.
 
 With ``FeederSettings.loss_sweeps`` > 0 the loss terms of DistFlow are added by fixed-point
 sweeps on the same tree: ``l = (P^2 + Q^2) / W_send`` adds ``r l`` and ``x l`` to the flows of the
@@ -41,21 +37,14 @@ Flows on the main branches are within 5 % (losses).
 from __future__ import annotations
 
 import math
-import weakref
 from dataclasses import dataclass, field, fields
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order
-from scipy.sparse.linalg import splu
 
 from .feeder import S_BASE_KVA
+from .supply_tree import CACHE_MAX, NonRadialError, feeder_arrays, supply_tree
 
-__all__ = ["PowerFlowLimits", "LinDistFlowResult", "lindistflow", "within_limits", "NonRadialError"]
-
-
-class NonRadialError(ValueError):
-    """The energized closed network contains a loop (LinDistFlow needs a radial network)."""
+__all__ = ["PowerFlowLimits", "LinDistFlowResult", "lindistflow", "within_limits", "NonRadialError", "resolve_state"]
 
 
 @dataclass(frozen=True)
@@ -203,178 +192,6 @@ class LinDistFlowResult:
         return out
 
 
-# ===================================================================== per-feeder data
-
-class _FeederData:
-    """Topology-independent arrays of one feeder and the spanning-tree cache."""
-
-    def __init__(self, feeder):
-        self.nb, self.nl = feeder.n_buses, feeder.n_branches
-        self.ends = feeder.branch_ends
-        self.r = np.array([b.r_pu for b in feeder.branches], float)
-        self.x = np.array([b.x_pu for b in feeder.branches], float)
-        self.t2 = np.array([b.tap_pu ** 2 for b in feeder.branches], float)
-        self.nph_branch = np.array([b.n_phases for b in feeder.branches], np.int64)
-        self.nph_bus = np.array([b.n_phases for b in feeder.buses], np.int64)
-        rating = np.array([b.rating_kva for b in feeder.branches], float)
-        self.inv_rating = np.where(np.isfinite(rating) & (rating > 0), 1.0 / rating, 0.0)
-        self.is_switch = np.array([b.kind == "switch" for b in feeder.branches], bool)
-        self.switch_branch = np.flatnonzero(self.is_switch)
-        self.source = feeder.bus_index[feeder.source_bus]
-        self.load_bus = np.array([feeder.bus_index[ld.bus] for ld in feeder.loads], np.int64)
-        self.load_p = np.array([ld.kw for ld in feeder.loads], float) / S_BASE_KVA
-        self.load_q = np.array([ld.kvar for ld in feeder.loads], float) / S_BASE_KVA
-        self.cap_q = feeder.bus_cap_kvar / S_BASE_KVA
-        self.no_damage = np.zeros(feeder.components.n, bool)
-        self.trees: dict[bytes, _Tree] = {}
-        self.states: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-
-
-@dataclass
-class _Tree:
-    """The supply tree of one energized configuration.
-
-    Columns are the used branches in BFS order of their child bus. ``B = I - C`` with
-    ``C[c, d] = 1`` when branch ``c`` feeds the from-side of branch ``d``; it is triangular, and one
-    sparse LU of it (``lu``) gives the subtree sums ``B^-1 x`` (flows) and the path sums
-    ``B^-T x`` (voltage drops) in linear time and memory. The dense path matrix ``M``
-    (``M[j, c] = 1`` when branch ``c`` lies on the path from the source to bus row ``j``) is
-    built only on request.
-    """
-
-    on: np.ndarray          # energized bus mask
-    used: np.ndarray        # branch indices in the tree (one per non-source energized bus)
-    child: np.ndarray       # bus fed by each used branch
-    parent: np.ndarray      # bus feeding each used branch
-    direction: np.ndarray   # (n_branches,) +1/-1/0
-    on_idx: np.ndarray      # indices of energized buses (rows), BFS order, the source first
-    load_row: np.ndarray    # row of each load (-1 when its bus is de-energized)
-    T: np.ndarray           # cumulative t^2 product per energized bus
-    coef: np.ndarray        # drop coefficient c / (a T_parent) of each used branch
-    r: np.ndarray
-    x: np.ndarray
-    lu: object              # scipy SuperLU of B (natural order: no fill-in)
-    child_row: np.ndarray   # row of each used branch's child bus
-    parent_row: np.ndarray = None   # row of each used branch's parent bus
-    send_mul: np.ndarray = None     # W at the impedance's sending end = W_parent * send_mul
-    starved: np.ndarray = None      # per row: a branch with fewer phases than the bus on its path
-
-    def subtree_sum(self, p_rows: np.ndarray) -> np.ndarray:
-        """Per used branch: the sum of ``p_rows`` (one value per row) over the buses it feeds."""
-        if not len(self.used):
-            return np.zeros(0)
-        return self.lu.solve(np.ascontiguousarray(p_rows[self.child_row], dtype=float))
-
-    def path_sum(self, x_cols: np.ndarray) -> np.ndarray:
-        """Per row: the sum of ``x_cols`` (one value per used branch) on the path from the source."""
-        out = np.zeros(len(self.on_idx))
-        if len(self.used):
-            out[self.child_row] = self.lu.solve(np.ascontiguousarray(x_cols, dtype=float), trans="T")
-        return out
-
-    @property
-    def M(self) -> np.ndarray:
-        """The dense path matrix (n_on, n_used); quadratic memory, built on each request."""
-        n = len(self.used)
-        out = np.zeros((len(self.on_idx), n))
-        if n:
-            out[self.child_row] = self.lu.solve(np.eye(n), trans="T")  # column c: path sums of e_c
-        return out
-
-
-_DATA: "weakref.WeakKeyDictionary[object, _FeederData]" = weakref.WeakKeyDictionary()
-_CACHE_MAX = 4096
-#: the tree cache holds at most this many bus rows in all (a 4096-tree cache of a 2500-bus
-#: feeder would be a gigabyte); 4096 trees for feeders up to 244 buses
-_CACHE_ROWS = 1_000_000
-
-
-def _data(feeder) -> _FeederData:
-    d = _DATA.get(feeder)
-    if d is None:
-        d = _DATA[feeder] = _FeederData(feeder)
-    return d
-
-
-def _build_tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarray) -> _Tree:
-    closed = np.ones(d.nl, bool)
-    closed[d.switch_branch] = switch_closed
-    ends = d.ends
-    live = closed & on[ends[:, 0]] & on[ends[:, 1]]
-    ids = np.flatnonzero(live)
-    n_on = int(on.sum())
-    if len(ids) != n_on - 1:
-        # not a tree: a loop (too many branches) or an energized bus that is not connected
-        names = [feeder.branches[k].name for k in ids if feeder.branches[k].kind == "switch"]
-        raise NonRadialError(
-            f"the energized closed network of {feeder.name} has {n_on} buses and {len(ids)} branches; "
-            f"it must be a tree (closed switches on it: {', '.join(names) or 'none'})")
-    a, b = ends[ids, 0], ends[ids, 1]
-    adj = sp.csr_matrix((np.concatenate([ids, ids]) + 1, (np.concatenate([a, b]), np.concatenate([b, a]))),
-                        shape=(d.nb, d.nb))
-    order, pred = breadth_first_order(adj, d.source, directed=False, return_predecessors=True)
-    if len(order) != n_on:
-        raise NonRadialError(f"{n_on - len(order)} energized bus(es) of {feeder.name} are not connected to the source")
-    kids = order[1:]
-    par = pred[kids]
-    vals = adj[par, kids]
-    vals = vals.toarray() if sp.issparse(vals) else np.asarray(vals)  # one child: scipy returns a sparse matrix
-    used = vals.ravel().astype(np.int64) - 1
-    direction = np.zeros(d.nl, np.int64)
-    direction[used] = np.where(ends[used, 0] == par, 1, -1)
-    # rows: energized buses in BFS order; columns: used branches in the order of their child
-    row_of = np.full(d.nb, -1, np.int64)
-    row_of[order] = np.arange(n_on)
-    n_used = n_on - 1
-    col_of_child = np.full(d.nb, -1, np.int64)
-    col_of_child[kids] = np.arange(n_used)
-    # A branch fed from its from-bus: W_to = t^2 (W_from - 2 d); fed from its to-bus (a
-    # regulator walked backwards through a tie): W_from = W_to / t^2 - 2 d, with d = r P + x Q
-    # of the flow in the fed direction. So W_child = a W_parent - 2 c d with (a, c) = (t^2, t^2)
-    # forward and (1 / t^2, 1) backward.
-    fwd = direction[used] > 0
-    t2 = d.t2[used]
-    a_mul = np.where(fwd, t2, 1.0 / t2)
-    c_mul = np.where(fwd, t2, 1.0)
-    # B = I - C, C[pb(c), c] = 1 for the branch pb(c) feeding branch c's parent bus (BFS: pb(c) < c)
-    pb = col_of_child[par]
-    inner = np.flatnonzero(pb >= 0)
-    B = sp.csc_matrix((np.r_[np.ones(n_used), -np.ones(len(inner))],
-                       (np.r_[np.arange(n_used), pb[inner]], np.r_[np.arange(n_used), inner])), shape=(n_used, n_used))
-    lu = splu(B, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True}) if n_used else None
-    child_row = row_of[kids]
-    T = np.ones(n_on)
-    # the branch impedance sits on the from side of the ideal tap: fed backwards, it sees W_to / t^2
-    tree = _Tree(on.copy(), used, kids, par, direction, order, row_of[d.load_bus], T, np.zeros(0), d.r[used],
-                 d.x[used], lu, child_row, row_of[par], np.where(fwd, 1.0, 1.0 / t2))
-    if n_used:
-        T[:] = np.exp(tree.path_sum(np.log(a_mul)))   # cumulative products along the paths
-        T[0] = 1.0
-    # with U = W / T: U_child = U_parent - 2 d c / (a T_parent)
-    tree.coef = c_mul / (a_mul * T[row_of[par]])
-    # phase coverage: a bus with k phases is starved when a branch with fewer than k lies on its path
-    nph_row = d.nph_bus[order]
-    starved = np.zeros(n_on, bool)
-    if n_used:
-        nb_used = d.nph_branch[used]
-        for k in (1, 2):
-            thin = tree.path_sum((nb_used <= k).astype(float)) > 0.5
-            starved |= thin & (nph_row > k)
-    tree.starved = starved
-    return tree
-
-
-def _tree(feeder, d: _FeederData, on: np.ndarray, switch_closed: np.ndarray) -> _Tree:
-    key = on.tobytes() + b"|" + switch_closed.tobytes()
-    t = d.trees.get(key)
-    if t is None:
-        t = _build_tree(feeder, d, on, switch_closed)
-        if len(d.trees) >= min(_CACHE_MAX, max(16, _CACHE_ROWS // max(d.nb, 1))):
-            d.trees.pop(next(iter(d.trees)))
-        d.trees[key] = t
-    return t
-
-
 def _switch_array(feeder, switch_closed) -> np.ndarray:
     return feeder.topology.switch_states_array(switch_closed)
 
@@ -385,7 +202,7 @@ def resolve_state(feeder, switch_closed=None, load_served=None, bus_energized=No
     Energized buses come from ``feeder.topology.state(damaged, switch_closed)`` unless given;
     loads default to all loads on energized buses and are always masked by them.
     """
-    d = _data(feeder)
+    d = feeder_arrays(feeder)
     sw = _switch_array(feeder, switch_closed)
     if bus_energized is None:
         if damaged is None:
@@ -393,7 +210,7 @@ def resolve_state(feeder, switch_closed=None, load_served=None, bus_energized=No
             hit = d.states.get(key)
             if hit is None:
                 hit = feeder.topology.state(d.no_damage, sw)
-                if len(d.states) < _CACHE_MAX:
+                if len(d.states) < CACHE_MAX:
                     d.states[key] = hit
             on, served0 = hit
         else:
@@ -431,7 +248,7 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     Raises:
         NonRadialError: the energized closed network is not a tree.
     """
-    d = _data(feeder)
+    d = feeder_arrays(feeder)
     sw, on, served = resolve_state(feeder, switch_closed, load_served, bus_energized, damaged)
     v0 = (DEFAULT_LIMITS if limits is None else limits).source_for(feeder)
     nb, nl = d.nb, d.nl
@@ -439,7 +256,7 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
         zb = np.zeros(nl)
         return LinDistFlowResult(np.full(nb, np.nan), zb, zb.copy(), zb.copy(), np.zeros(nl, np.int64),
                                  on.copy(), served.copy(), feeder, v0)
-    t = _tree(feeder, d, on, sw)
+    t = supply_tree(feeder, on, sw)
     n_on = len(t.on_idx)
     # injections per energized bus (rows of M): loads minus capacitor kvar
     p = np.zeros(n_on)

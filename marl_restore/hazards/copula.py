@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ndtr
 
-from marl_restore.hazards.field import EXACT_MAX_SITES, sample_exponential_field
-from marl_restore.hazards.flood import cholesky_jitter, pairwise_distance_km
+from ._spatial import cholesky_jitter, pairwise_distance_km
+from .field import EXACT_MAX_SITES, sample_exponential_field
 
 __all__ = ["copula_correlation", "sample_correlated_bernoulli"]
 

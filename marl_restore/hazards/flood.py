@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._spatial import cholesky_jitter, pairwise_distance_km, points_km
 from .field import EXACT_MAX_SITES, sample_exponential_field
 
 __all__ = [
@@ -18,24 +19,6 @@ __all__ = [
     "FloodBaseline",
     "flood_depth_m",
 ]
-
-#: Relative diagonal jitter added before the Cholesky factorisation.
-JITTER = 1e-10
-
-
-def _points(xy_km) -> np.ndarray:
-    xy = np.asarray(xy_km, dtype=float)
-    if xy.ndim != 2 or xy.shape[1] != 2:
-        raise ValueError(f"xy_km must have shape (n, 2), got {xy.shape}")
-    return xy
-
-
-def pairwise_distance_km(xy_km) -> np.ndarray:
-    """Euclidean distance matrix (km) between points of shape (n, 2)."""
-    xy = _points(xy_km)
-    d = xy[:, None, :] - xy[None, :, :]
-    return np.hypot(d[..., 0], d[..., 1])
-
 
 def exponential_covariance(xy_km, sigma_m, ell_km) -> np.ndarray:
     """Exponential covariance ``sigma^2 exp(-h / ell)`` between sites.
@@ -55,13 +38,6 @@ def exponential_covariance(xy_km, sigma_m, ell_km) -> np.ndarray:
     return sigma_m**2 * np.exp(-pairwise_distance_km(xy_km) / ell_km)
 
 
-def cholesky_jitter(cov: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factor of ``cov + jitter * mean(diag) * I``."""
-    n = cov.shape[0]
-    scale = float(np.mean(np.diag(cov))) if n else 0.0
-    return np.linalg.cholesky(cov + JITTER * max(scale, 1e-300) * np.eye(n))
-
-
 def sample_gp_m(rng: np.random.Generator, xy_km, sigma_m, ell_km, size=None) -> np.ndarray:
     """Zero-mean GP draws with exponential covariance at the sites.
 
@@ -78,7 +54,7 @@ def sample_gp_m(rng: np.random.Generator, xy_km, sigma_m, ell_km, size=None) -> 
     Returns:
         Perturbation (m).
     """
-    if len(_points(xy_km)) > EXACT_MAX_SITES:  # a utility feeder: the grid draw (hazards/field.py)
+    if len(points_km(xy_km)) > EXACT_MAX_SITES:  # a utility feeder: the grid draw (hazards/field.py)
         if not sigma_m >= 0:
             raise ValueError(f"sigma_m must be >= 0, got {sigma_m}")
         return sigma_m * sample_exponential_field(rng, xy_km, ell_km, size)
@@ -117,7 +93,7 @@ class FloodBaseline:
 
     def distance_km(self, xy_km) -> np.ndarray:
         """Perpendicular distance (km) from each site to the channel line."""
-        xy = _points(xy_km)
+        xy = points_km(xy_km)
         h = np.deg2rad(self.heading_deg)
         dx, dy = xy[:, 0] - self.x0_km, xy[:, 1] - self.y0_km
         return np.abs(dx * np.sin(h) - dy * np.cos(h))

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..sim.metrics import hourly_integral
-from .format import read_episode
+from ..sim.metrics import critical_t95_min, hourly_integral
+from .format import check_header, read_episode
 
 __all__ = ["Replay", "load_replay", "crew_intervals"]
 
@@ -68,7 +68,7 @@ class Replay:
             back = np.flatnonzero(col[out[0]:])
             t_back = float(st["t_h"].iloc[out[0] + back[0]]) if len(back) else t_end
             durations.append(t_back - t_out)
-        t95 = float(np.percentile(durations, 95) * 60.0) if durations else 0.0
+        t95 = critical_t95_min(durations)
         travel = float(st["travel_km"].iloc[-1]) if len(st) else 0.0
         n_dec = len(self.decisions)
         replans = int(self.decisions["t_h"].nunique()) if n_dec else 0
@@ -87,19 +87,32 @@ class Replay:
         d = self.decisions
         return d[d["crew"] == crew].reset_index(drop=True)
 
+    def damage_times(self) -> dict[int, tuple[float, float]]:
+        """Per damaged component: ``(t_known_h, t_repaired_h)``, 0 if known from the start, inf if never.
+
+        A component counts as known (repaired) at ``t`` when that time is ``<= t``; :meth:`state_at`
+        and the viewer both read the damage from this.
+        """
+        inf = float("inf")
+        known0 = set(int(i) for i in self.header.get("known_at_0", []))
+        out = {int(i): [0.0 if int(i) in known0 else inf, inf] for i in self.header.get("damaged", [])}
+        ev = self.events[self.events["event"].isin(("ticket", "repair_end"))]
+        for kind, c, t in zip(ev["event"], ev["component"] if len(ev) else (), ev["t_h"]):
+            row = out.setdefault(int(c), [inf, inf])
+            j = 0 if kind == "ticket" else 1
+            row[j] = min(row[j], float(t))
+        return {c: (tk, tr) for c, (tk, tr) in out.items()}
+
     def state_at(self, t_h: float) -> dict:
         """Damage known and unknown, crews' last status and the energized share at ``t_h``."""
         names = self.header["component_names"]
-        damaged = set(self.header.get("damaged", []))
-        known = set(self.header.get("known_at_0", []))
-        repaired = set()
-        ev = self.events[self.events["t_h"] <= t_h + 1e-9]
-        for _, e in ev.iterrows():
-            if e["event"] == "ticket":
-                known.add(int(e["component"]))
-            elif e["event"] == "repair_end":
-                repaired.add(int(e["component"]))
-        st = ev[ev["event"] == "state"]
+        tol = t_h + 1e-9
+        times = self.damage_times()
+        damaged = set(int(i) for i in self.header.get("damaged", []))
+        known = {c for c, (tk, _) in times.items() if tk <= tol}
+        repaired = {c for c, (_, tr) in times.items() if tr <= tol}
+        st = self.served_curve()
+        st = st[st["t_h"] <= tol]
         served = float(st["served_kw"].iloc[-1]) if len(st) else float("nan")
         crews = {}
         for crew, rows in crew_intervals(self).items():
@@ -116,11 +129,11 @@ class Replay:
 
     def plot(self, path: str | Path) -> Path:
         """Gantt chart of crews (travel, repair, break, idle, off) plus the served-load curve."""
-        import matplotlib
+        import matplotlib  # lazy: matplotlib is slow to import
 
         matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        from matplotlib.patches import Patch
+        import matplotlib.pyplot as plt  # lazy: as above
+        from matplotlib.patches import Patch  # lazy: as above
 
         ivs = crew_intervals(self)
         t_end = float(self.summary.get("hours", 0.0)) or max((r[1] for v in ivs.values() for r in v), default=1.0)
@@ -198,6 +211,7 @@ def crew_intervals(rep: Replay) -> dict[str, list[tuple[float, float, str]]]:
 def load_replay(path: str | Path) -> Replay:
     """Load a recorded episode (raises ``ReplayFormatError`` naming the bad line)."""
     header, records, summary = read_episode(path)
+    check_header(path, header)
     ev = pd.DataFrame([r for r in records if r["type"] == "event"])
     dec = pd.DataFrame([r for r in records if r["type"] == "decision"])
     if ev.empty:

@@ -7,6 +7,12 @@ marginal value, the reward since the crew's last decision, the greedy-value choi
 state (a counterfactual), and -- for policies that expose them through
 ``explain(observation, agent) -> {"probs": array, "value": float}`` -- the top-k action
 probabilities and the critic's value. When the episode ends the file is written atomically.
+
+Besides the simulator's events, a file holds one ``trip`` event per drive (crew, task, target,
+road ``nodes``, effective ``pre_km`` before the first node, ``post_km`` after the last, arrival
+``t_end_h``), from which the viewer places crews along their routes; the header lists the roads
+closed from the start (``roads_closed_at_0``) and each crew's depot (``crew_depots``). Files
+written before these were added have neither and still load.
 """
 
 from __future__ import annotations
@@ -18,7 +24,9 @@ import numpy as np
 from pettingzoo.utils.wrappers import BaseWrapper
 
 from .. import __version__
+from .._atomic import inside, safe_name
 from ..grid.components import CLASS_NAMES
+from ..policies import GreedyValuePolicy, env_info, run_episode
 from ..sim.crews import CrewStatus
 from .format import write_episode
 
@@ -43,9 +51,8 @@ class RecordingEnv(BaseWrapper):
         self.label = label
         self._explainer = None
         self.written: list[Path] = []
-        from ..eval.heuristics import GreedyValuePolicy
-
         self._greedy = GreedyValuePolicy()
+        self._last_obs: tuple[str, dict] | None = None
 
     def set_explainer(self, policy) -> None:
         """Use ``policy.explain(observation, agent)`` for probabilities and values, if it has one."""
@@ -57,12 +64,16 @@ class RecordingEnv(BaseWrapper):
         options["record"] = True
         self.env.reset(seed=seed, options=options)
         u = self.env.unwrapped
-        from ..eval.policy import env_info
-
         self._greedy.reset(env_info(u))
+        self._last_obs = None
         self._decisions: list[dict] = []
         self._reward_since = {a: 0.0 for a in u.possible_agents}
         self._written = False
+
+    def observe(self, agent):
+        obs = self.env.observe(agent)
+        self._last_obs = (agent, obs)  # the very object the policy sees: its explain() reuses the forward
+        return obs
 
     @property
     def _sim(self):
@@ -84,7 +95,8 @@ class RecordingEnv(BaseWrapper):
         u = self.env.unwrapped
         sim = self._sim
         k = u.agent_index[agent]
-        obs = u.observe(agent)
+        last = self._last_obs
+        obs = last[1] if last is not None and last[0] == agent else u.observe(agent)
         mask = obs["action_mask"]
         kind, i = u.layout.decode(action)
         node, _, _ = sim.origin(k)
@@ -138,12 +150,16 @@ class RecordingEnv(BaseWrapper):
             "component_names": list(u.feeder.components.names),
             "damaged": [int(i) for i in sc.damaged_indices],
             "known_at_0": [int(i) for i in sc.initial_known],
+            # for the viewer (files without them still load): roads shut from the start, each crew's depot
+            "roads_closed_at_0": [int(e) for e in np.flatnonzero(sc.road_closed & (sc.road_close_h <= 0.0))],
+            "crew_depots": [int(d) for d in sim.depot_of],
         }
         summary = sim.metrics.summary()
         summary.update(terminated=bool(sim.terminated), truncated=bool(sim.truncated and not sim.terminated))
         path = self.target
         if path.suffix != ".jsonl":
-            path = path / f"{u.feeder.name}_{sc.family}_{sc.seed}_{self.label}.jsonl"
+            path = inside(path, "_".join(safe_name(p) for p in (u.feeder.name, sc.family, sc.seed, self.label))
+                          + ".jsonl")
         write_episode(path, header, records, summary)
         self._written = True
         self.written.append(path)
@@ -152,8 +168,6 @@ class RecordingEnv(BaseWrapper):
 
 def record_episode(env, policy, target, label: str, options: dict | None = None, on_step=None) -> tuple[dict, Path]:
     """Run and record one episode of ``policy``; returns ``(metrics, path)``."""
-    from ..eval.episode import run_episode
-
     rec = RecordingEnv(env, target, label)
     rec.set_explainer(policy)
     metrics = run_episode(rec, policy, options=options, on_step=on_step)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import shlex
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -25,9 +26,10 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 
 from .. import __version__
+from .._atomic import atomic_open
 from ..models.graph import GraphBuilder, collate
 from ..models.policy_net import RestorationPolicyNet
-from .checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+from ..models.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
 from .config import TrainConfig
 from .gae import compute_gae
 from .rollout import RolloutPool, eval_tasks, graph_edges_for, sample_tasks
@@ -35,7 +37,7 @@ from .rollout import RolloutPool, eval_tasks, graph_edges_for, sample_tasks
 __all__ = ["train", "RunningMeanStd", "RolloutBatch", "build_batch", "ppo_update", "evaluate_policy"]
 
 #: TrainConfig fields that may change when resuming a run (everything else must match)
-RESUMABLE_CHANGES = ("updates", "workers", "eval_every", "eval_scenarios", "eval_crews")
+RESUMABLE_CHANGES = ("updates", "workers", "eval_every", "eval_scenarios", "eval_crews", "torch_threads")
 
 
 class RunningMeanStd:
@@ -96,20 +98,20 @@ class RolloutBatch:
 _BUILDERS: dict = {}
 
 
-def _builder(feeder: str, K: int, env_settings: dict) -> GraphBuilder:
+def _builder(cfg: TrainConfig, feeder: str, K: int) -> GraphBuilder:
     key = (feeder, K)
     if key not in _BUILDERS:
-        _BUILDERS[key] = GraphBuilder(graph_edges_for(feeder, K, env_settings), K)
+        _BUILDERS[key] = GraphBuilder(graph_edges_for(cfg, feeder, K), K)
     return _BUILDERS[key]
 
 
-def build_batch(results: list[dict], cfg: TrainConfig, vnorm: RunningMeanStd, env_settings: dict) -> RolloutBatch:
+def build_batch(results: list[dict], cfg: TrainConfig, vnorm: RunningMeanStd) -> RolloutBatch:
     """GAE per crew trajectory (values de-normalised first), decision graphs, chunks."""
     graphs, chunks, cols = [], [], {k: [] for k in ("action", "expert", "logp", "value", "h_in", "active")}
     advs, rets, vreal = [], [], []
     for res in results:
         for tr in res["trajectories"]:
-            b = _builder(tr["feeder"], tr["n_crews"], env_settings)
+            b = _builder(cfg, tr["feeder"], tr["n_crews"])
             start = len(graphs)
             graphs.extend(b.build(o, tr["agent"]) for o in tr["obs"])
             v = vnorm.denormalize(tr["value"].astype(np.float64))
@@ -212,9 +214,9 @@ def ppo_update(net, optimizer, batch: RolloutBatch, cfg: TrainConfig, vnorm: Run
     return out
 
 
-def evaluate_policy(pool: RolloutPool, net, cfg: TrainConfig, env_settings: dict) -> dict:
+def evaluate_policy(pool: RolloutPool, net, cfg: TrainConfig) -> dict:
     """Greedy episodes on the validation seeds: mean team reward and mean ENS."""
-    res = pool.run(net, eval_tasks(cfg), env_settings, 1.0, 1.0)
+    res = pool.run(net, eval_tasks(cfg), cfg)
     return {"reward": float(np.mean([r["metrics"]["reward"] for r in res])),
             "ens_mwh": float(np.mean([r["metrics"]["ens_mwh"] for r in res])),
             "episodes": res}
@@ -239,10 +241,32 @@ def _check_resume(saved: TrainConfig, cfg: TrainConfig, out: Path) -> None:
                          + f". Only {', '.join(RESUMABLE_CHANGES)} may change on resume.")
 
 
+def _rng_state(rng: np.random.Generator) -> dict:
+    """The generator's state as builtins a ``weights_only`` checkpoint can hold (128-bit ints as strings)."""
+    st = rng.bit_generator.state
+    return {"bit_generator": st["bit_generator"], "state": {k: str(v) for k, v in st["state"].items()},
+            "has_uint32": int(st["has_uint32"]), "uinteger": int(st["uinteger"])}
+
+
+def _set_rng_state(rng: np.random.Generator, saved: dict) -> None:
+    rng.bit_generator.state = {"bit_generator": saved["bit_generator"],
+                               "state": {k: int(v) for k, v in saved["state"].items()},
+                               "has_uint32": int(saved["has_uint32"]), "uinteger": int(saved["uinteger"])}
+
+
+#: what a run writes before its first checkpoint (a folder holding only these is a failed start)
+_BOOTSTRAP = {"config.json", "command.txt", "tb"}
+
+
+def _failed_start(out: Path) -> bool:
+    """The folder holds only the files a run writes before its first checkpoint."""
+    return {p.name for p in out.iterdir()} <= _BOOTSTRAP
+
+
 def _progress(enabled: bool):
     if not enabled:
         return None
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn  # lazy: rich.progress only with a progress bar
 
     return Progress(TextColumn("[bold]MAPPO"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                     TimeRemainingColumn(), TextColumn("{task.fields[info]}"))
@@ -266,6 +290,8 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
     cfg = cfg.validate()
     out = Path(out_dir)
     ck = None
+    for tmp in out.glob(".*.tmp") if out.is_dir() else ():  # left by a save that was killed
+        tmp.unlink()
     if resume:
         last = out / "last.pt"
         if not last.is_file():
@@ -273,15 +299,18 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         ck = load_checkpoint(last)
         _check_resume(TrainConfig.from_dict(ck["train_config"]), cfg, out)
     elif out.exists() and any(out.iterdir()):
-        raise FileExistsError(f"{out}: run directory exists and is not empty; pass resume=True (--resume) to "
-                              "continue it from last.pt, or choose a new --out")
+        if not _failed_start(out):
+            raise FileExistsError(f"{out}: run directory exists and is not empty; pass resume=True (--resume) to "
+                                  "continue it from last.pt, or choose a new --out")
+        shutil.rmtree(out / "tb", ignore_errors=True)  # a run that died before its first checkpoint: start over
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps({"marl_restore_version": __version__, "train_config": cfg.to_dict()},
-                                                indent=2) + "\n")
+    with atomic_open(out / "config.json", "w", encoding="utf-8") as fh:
+        fh.write(json.dumps({"marl_restore_version": __version__, "train_config": cfg.to_dict()}, indent=2) + "\n")
     cmd = command if command is not None else shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]])
     with open(out / "command.txt", "a") as fh:
         fh.write(cmd + "\n")
 
+    torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     net = RestorationPolicyNet(cfg.hidden, cfg.layers, cfg.conv, cfg.gru_hidden)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
@@ -301,21 +330,23 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         vnorm.load(ck["extra"]["value_norm"])
         start = int(ck["update"]) + 1
         best = -math.inf if ck["best_metric"] is None else float(ck["best_metric"])
-    env_settings = {"reward": {k: float(v) for k, v in cfg.reward.__dict__.items()}, "horizon_h": float(cfg.horizon_h),
-                    "expert": cfg.expert}
     tb = out / "tb"
     writer = SummaryWriter(str(tb))
     print(f"TensorBoard logs: {tb}  (tensorboard --logdir {tb})")
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
+    if ck is not None and "rng" in ck["extra"]:  # every random stream continues where the saved run stopped
+        _set_rng_state(rng, ck["extra"]["rng"])
+        torch.set_rng_state(ck["extra"]["torch_rng"])
     pool = RolloutPool(cfg.workers)
     bar = _progress(progress)
 
     def extra():
-        return {"value_norm": vnorm.state(), "reward_scale": float(cfg.reward_scale)}
+        return {"value_norm": vnorm.state(), "reward_scale": float(cfg.reward_scale), "rng": _rng_state(rng),
+                "torch_rng": torch.get_rng_state()}
 
     def validate(step: int) -> dict:
         """Greedy episodes on the validation seeds, logged at ``step``."""
-        ev = evaluate_policy(pool, net, cfg, env_settings)
+        ev = evaluate_policy(pool, net, cfg)
         writer.add_scalar("eval/reward", ev["reward"], step)
         writer.add_scalar("eval/ens_mwh", ev["ens_mwh"], step)
         return ev
@@ -328,9 +359,8 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
             bt = bar.add_task("bc", total=cfg.bc_warmstart_updates, info="behaviour cloning") if bar else None
             for i in range(1, cfg.bc_warmstart_updates + 1):
                 learner_acts = cfg.dagger and (i > 1 or init_from is not None)
-                results = pool.run(net, sample_tasks(cfg, i, mode="sample" if learner_acts else "expert"),
-                                   env_settings, cfg.temperature, cfg.reward_scale)
-                batch = build_batch(results, cfg, vnorm, env_settings)
+                results = pool.run(net, sample_tasks(cfg, i, mode="sample" if learner_acts else "expert"), cfg)
+                batch = build_batch(results, cfg, vnorm)
                 vnorm.update(batch.returns.numpy())
                 st = ppo_update(net, optimizer, batch, cfg, vnorm, 0.0, rng, bc=True)
                 writer.add_scalar("bc/cross_entropy", st["policy"], i)
@@ -345,9 +375,9 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         task = bar.add_task("ppo", total=cfg.updates, completed=start - 1, info="") if bar else None
         for update in range(start, cfg.updates + 1):
             t0 = time.perf_counter()
-            results = pool.run(net, sample_tasks(cfg, update), env_settings, cfg.temperature, cfg.reward_scale)
+            results = pool.run(net, sample_tasks(cfg, update), cfg)
             t_collect = time.perf_counter() - t0
-            batch = build_batch(results, cfg, vnorm, env_settings)
+            batch = build_batch(results, cfg, vnorm)
             vnorm.update(batch.returns.numpy())
             ent_coef = cfg.entropy_coef(update)
             st = ppo_update(net, optimizer, batch, cfg, vnorm, ent_coef, rng)

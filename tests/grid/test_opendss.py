@@ -224,7 +224,7 @@ def test_toy_protection_and_switch_controls(tmp_path):
 
 
 def test_series_reactor_is_a_line(tmp_path):
-    body = TOY.replace("New Line.L1 bus1=src bus2=a", "New Reactor.X0 bus1=src bus2=m r=0 x=2.0 phases=3\n"
+    body = TOY.replace("New Line.L1 bus1=src bus2=a", "New Reactor.X0 bus1=src bus2=m r=0 x=2.0 phases=3 normamps=400\n"
                                                       "New Line.L1 bus1=m bus2=a")
     f = load_feeder(_write(tmp_path, body))
     x0 = next(b for b in f.branches if b.name == "X0")

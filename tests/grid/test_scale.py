@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from marl_restore.grid import load_feeder
-from marl_restore.grid.powerflow import PowerFlowLimits, _data, _tree, lindistflow
+from marl_restore.grid.loader import FeederWarning
+from marl_restore.grid.powerflow import PowerFlowLimits, lindistflow
+from marl_restore.grid.supply_tree import supply_tree
 
 
 def _chain(tmp_path, n: int, settings: str = ""):
@@ -36,7 +38,8 @@ def _chain(tmp_path, n: int, settings: str = ""):
 
 def test_long_chain_closed_form(tmp_path):
     n = 3000
-    f = _chain(tmp_path, n)
+    with pytest.warns(FeederWarning, match="violates the default power-flow limits"):  # 0.94 pu at the far end
+        f = _chain(tmp_path, n)
     res = lindistflow(f)
     z_base = 12.47 ** 2
     r, x = 0.01 / z_base, 0.02 / z_base
@@ -46,8 +49,8 @@ def test_long_chain_closed_form(tmp_path):
     assert w.min() > 0.8
     np.testing.assert_allclose(res.v_pu[1:], np.sqrt(w), atol=1e-12)
     np.testing.assert_allclose(res.p_kw[:3], [0.1 * n, 0.1 * (n - 1), 0.1 * (n - 2)])
-    t = _tree(f, _data(f), res.bus_energized, f.topology.normal_switch_closed)
-    assert not hasattr(t, "__dict__") or "M" not in vars(t)  # no dense path matrix is kept
+    t = supply_tree(f, res.bus_energized, f.topology.normal_switch_closed)
+    assert "M" not in vars(t) and t.nbytes < 2_000_000  # no dense path matrix is kept (it would be 72 MB)
 
 
 def test_loss_sweeps_match_the_ac_solution(tmp_path):
@@ -82,7 +85,9 @@ def test_source_voltage_from_the_feeder_settings(tmp_path):
     shutil.copytree(load_feeder("ieee13").folder, d, ignore=shutil.ignore_patterns("opendss.csv", "raw"))
     with (d / "settings.csv").open("a") as fh:
         fh.write("source_v_pu,1.02,test\n")
-    f, g = load_feeder(d), load_feeder("ieee13")
+    with pytest.warns(FeederWarning, match="RG60"):  # 1.02 pu at the source puts the regulator output over 1.07
+        f = load_feeder(d)
+    g = load_feeder("ieee13")
     assert f.settings.source_v_pu == 1.02 and g.settings.source_v_pu == 1.0
     np.testing.assert_allclose(lindistflow(f).v_pu, lindistflow(g, limits=PowerFlowLimits(source_v_pu=1.02)).v_pu)
     assert lindistflow(f, limits=PowerFlowLimits(source_v_pu=1.0)).v_pu[f.bus_index["SourceBus"]] == 1.0

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from marl_restore.envs import env
-from marl_restore.models import GraphBuilder, GraphPolicy, RestorationPolicyNet
+from marl_restore.models import GraphBuilder, RestorationPolicyNet
 
 
 def _decisions(feeder, k, n, seed=0):
@@ -44,19 +44,3 @@ def test_policy_equals_forward(conv):
             a1 = net.act(d, h[k:k + 1], greedy=True)[0]
             a2 = net.act(d, h[k:k + 1], greedy=True, with_value=False)[0]
             assert int(a1) == int(a2)
-
-
-def test_graph_policy_uses_the_actor_only_path():
-    edges, decisions = _decisions("ieee13", 3, 6)
-    torch.manual_seed(1)
-    net = RestorationPolicyNet(hidden=32).eval()
-    pol = GraphPolicy(net)
-    pol.reset({"n_crews": 3, "graph_edges": edges})
-    b = GraphBuilder(edges, 3)
-    h = net.initial_state(3)
-    for obs, k in decisions:
-        a = pol.act(obs, f"crew_{k}")
-        with torch.no_grad():
-            out = net(b.build(obs, k), h[k:k + 1])
-        h[k] = out.h[0]
-        assert a == int(out.logits.masked_fill(~out.mask, float("-inf")).argmax(-1)[0])

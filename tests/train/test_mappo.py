@@ -5,14 +5,13 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-import marl_restore.eval.mappo  # noqa: F401  (registers "mappo")
 from marl_restore.envs.config import EnvConfig
 from marl_restore.envs.restore_env import env
-from marl_restore.eval import make_policy, run_episode
-from marl_restore.eval.policy import env_info
+from marl_restore.policies import make_policy, run_episode
+from marl_restore.policies import env_info
 from marl_restore.hazards.families import split_seeds
 from marl_restore.sim.config import SimConfig
-from marl_restore.train.checkpoint import load_checkpoint
+from marl_restore.models.checkpoint import load_checkpoint
 from marl_restore.train.config import TrainConfig
 from marl_restore.train.mappo import RunningMeanStd, train
 
@@ -65,13 +64,44 @@ def test_run_directory_and_resume(toy_feeder, tmp_path):
     assert [s for s, _ in _scalars(run)["losses/policy"]] == [1, 2]
 
 
+def test_resumed_run_is_bit_identical_to_an_uninterrupted_one(toy_feeder, tmp_path):
+    """3 updates straight vs 1 update, then --resume to 3: every tensor, the optimizer and the best metric equal."""
+    kw = dict(updates=3, epochs=2, minibatch_size=8, eval_every=2)
+    train(_tiny(toy_feeder, **kw), tmp_path / "straight", progress=False)
+    train(_tiny(toy_feeder, **{**kw, "updates": 1}), tmp_path / "cut", progress=False)
+    train(_tiny(toy_feeder, **kw), tmp_path / "cut", resume=True, progress=False)
+    a, b = load_checkpoint(tmp_path / "straight" / "last.pt"), load_checkpoint(tmp_path / "cut" / "last.pt")
+    assert a["update"] == b["update"] == 3
+    for k in a["state_dict"]:
+        assert torch.equal(a["state_dict"][k], b["state_dict"][k]), k
+    assert a["best_metric"] == b["best_metric"]
+    assert a["extra"]["value_norm"] == b["extra"]["value_norm"] and a["extra"]["rng"] == b["extra"]["rng"]
+    sa, sb = a["optimizer"]["state"], b["optimizer"]["state"]
+    assert all(torch.equal(sa[i]["exp_avg"], sb[i]["exp_avg"]) for i in sa)
+
+
+def test_a_run_that_failed_before_its_first_checkpoint_can_be_rerun(toy_feeder, tmp_path):
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    (run / "command.txt").write_text("marl-restore train\n")
+    (run / "tb").mkdir()
+    (run / ".last.pt.abc123.tmp").write_bytes(b"half a checkpoint")  # a killed save
+    train(_tiny(toy_feeder), run, progress=False)
+    assert (run / "last.pt").is_file() and not list(run.glob(".*.tmp"))
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError):
+        train(_tiny(toy_feeder), tmp_path / "other", progress=False)
+
+
 def test_resume_without_last_refused(toy_feeder, tmp_path):
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         train(_tiny(toy_feeder), tmp_path / "fresh", resume=True, progress=False)
 
 
 def _mean_ens(toy_feeder, method, seeds, **kw):
-    e = env(config=EnvConfig(feeder=toy_feeder, n_crews=2, family="hurricane", sim=SimConfig(horizon_h=96.0)))
+    e = env(config=EnvConfig(feeder=toy_feeder, family="hurricane", sim=SimConfig(n_crews=2, horizon_h=96.0)))
     out = []
     for s in seeds:
         p = make_policy(method, **({"seed": int(s)} if method == "random" else {}), **kw)
@@ -93,9 +123,8 @@ def test_smoke_mappo_beats_random(toy_feeder, tmp_path):
 
 def test_mappo_policy_explain_and_act(toy_feeder, tmp_path, monkeypatch):
     best = train(_tiny(toy_feeder), tmp_path / "r", progress=False)
-    monkeypatch.setenv("MARL_RESTORE_CHECKPOINT", str(best))
-    pol = make_policy("mappo", seed=3)  # checkpoint from the environment variable
-    e = env(config=EnvConfig(feeder=toy_feeder, n_crews=2, family="hurricane", sim=SimConfig(horizon_h=24.0)))
+    pol = make_policy("mappo", checkpoint=str(best), seed=3)
+    e = env(config=EnvConfig(feeder=toy_feeder, family="hurricane", sim=SimConfig(n_crews=2, horizon_h=24.0)))
     e.reset(options={"scenario_seed": 5, "family": "hurricane"})
     pol.reset(env_info(e))
     obs = e.observe(e.agent_selection)
@@ -109,22 +138,25 @@ def test_mappo_policy_explain_and_act(toy_feeder, tmp_path, monkeypatch):
     assert len(calls) == 1  # act reused the explained forward pass
     assert a == int(np.argmax(ex["probs"])) and obs["action_mask"][a]
     k = int(e.agent_selection.rsplit("_", 1)[1])
-    assert pol.h[k].abs().sum() > 0
+    # the acting crew's GRU state is the net's new state from zeros; the other crew's stays zero
+    with torch.no_grad():
+        h_new = pol.net(pol.builder.build(obs, k), pol.net.initial_state(1)).h[0]
+    torch.testing.assert_close(pol.h[k], h_new)
+    assert torch.count_nonzero(pol.h[k]) > 0 and torch.count_nonzero(pol.h[1 - k]) == 0
     pol.reset(env_info(e))
     assert torch.count_nonzero(pol.h) == 0
 
 
-def test_mappo_without_checkpoint_is_clear(toy_feeder, monkeypatch):
-    monkeypatch.delenv("MARL_RESTORE_CHECKPOINT", raising=False)
+def test_mappo_without_checkpoint_is_clear(toy_feeder):
     pol = make_policy("mappo")
-    e = env(config=EnvConfig(feeder=toy_feeder, n_crews=2, family="hurricane"))
+    e = env(config=EnvConfig(feeder=toy_feeder, family="hurricane", sim=SimConfig(n_crews=2)))
     with pytest.raises(FileNotFoundError, match="no checkpoint for feeder 'toy6'"):
         pol.reset(env_info(e))
 
 
 def test_init_from_starts_a_new_run_from_weights(toy_feeder, tmp_path):
     """Fine-tuning: a new run initialised from another checkpoint starts from its weights."""
-    from marl_restore.train.checkpoint import load_model
+    from marl_restore.models.checkpoint import load_model
 
     src_best = train(_tiny(toy_feeder, updates=1), tmp_path / "src", progress=False)
     src = tmp_path / "src" / "last.pt"
