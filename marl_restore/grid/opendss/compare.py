@@ -115,7 +115,7 @@ def compare(feeder, *, switch_closed=None, damaged=None, load_scale: float = 1.0
     out = {"opendss": ref, "lindistflow": balanced_errors(ldf.v_pu, ldf.loading, served, ref, limits,
                                                           phase_starved=ldf.phase_starved)}
     if ac:
-        from pandapower.powerflow import LoadflowNotConverged  # pandapower is a dependency; ac.py loads it lazily
+        from pandapower.powerflow import LoadflowNotConverged  # lazy: pandapower is slow to import (as in ac.py)
 
         try:
             res = run_ac(feeder, switch_closed, damaged=damaged, load_scale=load_scale,

@@ -27,7 +27,7 @@ _INCLUDE = re.compile(r'^\s*(?:redirect|compile|buscoords)\s+[\(\["]*(?P<path>[^
 
 def _engine():
     try:
-        import opendssdirect
+        import opendssdirect  # lazy: loads the engine's shared library; only imports and references need it
     except ImportError as exc:  # pragma: no cover - a declared dependency
         raise ImportError("importing OpenDSS feeders needs OpenDSSDirect.py (pip install OpenDSSDirect.py)") from exc
     return opendssdirect

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ..io import FeederFormatError, read_table
-from .engine import compile_circuit, element_error
+from .engine import _engine, compile_circuit, element_error
 from .extract import read_circuit
 from .tables import SIDECAR_FILES, FeederTables, build_tables
 
@@ -233,8 +233,6 @@ def _write_source(folder: Path, src: DssSource, final: Path) -> None:
             return os.path.relpath(p, final) if Path(p).resolve().is_relative_to(final) else str(p)
         except ValueError:
             return str(p)
-
-    from .engine import _engine
 
     rows = [("master", rel(src.master))] + [("redirect", rel(p)) for p in src.redirects]
     if src.buscoords:

@@ -34,6 +34,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import sys
 from collections import deque
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -241,7 +242,6 @@ def _tree_layout(names: list[str], adj: dict[str, list[str]], source: str) -> di
         pos[n] = (x, -float(depth[n]))
         return x
 
-    import sys
     old = sys.getrecursionlimit()
     sys.setrecursionlimit(max(old, 4 * len(order) + 100))
     try:
