@@ -642,7 +642,7 @@ def load_feeder(name_or_path: str | Path | Feeder) -> Feeder:
 
     A built-in name always means the built-in feeder (a folder of that name in the working
     directory is ``./ieee13``). Loaded feeders are cached per folder until one of its files changes.
-    An OpenDSS circuit (a ``.dss`` file, or a folder with ``opendss.csv`` and no ``buses.csv``) is
+    An OpenDSS circuit (a ``.dss`` file, or a folder with ``opendss.csv`` and no feeder tables) is
     imported once into a cached feeder folder (:mod:`marl_restore.grid.opendss`) and read from it.
 
     Raises:

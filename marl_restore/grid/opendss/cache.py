@@ -69,9 +69,15 @@ def cached_folder(src: DssSource) -> Path:
     return folder
 
 
+#: the required tables of a feeder folder: a folder with any of them is a CSV folder (however broken)
+REQUIRED_TABLES = ("buses.csv", "branches.csv", "lines.csv", "loads.csv")
+
+
 def is_dss_folder(folder: Path) -> bool:
-    """A folder with ``opendss.csv`` and no ``buses.csv``: an OpenDSS feeder folder (imported when loaded)."""
-    return folder.is_dir() and (folder / SOURCE_FILE).is_file() and not (folder / "buses.csv").is_file()
+    """A folder with ``opendss.csv`` and none of the required tables: an OpenDSS feeder folder (imported
+    when loaded). A CSV folder that lost a table stays a CSV folder, refused for the missing file."""
+    return (folder.is_dir() and (folder / SOURCE_FILE).is_file()
+            and not any((folder / n).is_file() for n in REQUIRED_TABLES))
 
 
 def resolve_feeder_path(path: Path) -> Path:

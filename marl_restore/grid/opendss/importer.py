@@ -19,7 +19,8 @@ solve the same circuit later, and ``IMPORT.md``, the importer's notes.
 ``max_iterations``        ``Set MaxIterations`` for the snapshot solution [20]
 ========================  =====================================================================
 
-A folder holding ``opendss.csv`` but no ``buses.csv`` is an *OpenDSS feeder folder*: ``load_feeder``
+A folder holding ``opendss.csv`` and none of the required tables (buses, branches, lines, loads) is an
+*OpenDSS feeder folder*: ``load_feeder``
 imports its circuit (cached) with the folder's own ``settings.csv``, ``critical_loads.csv``,
 ``depots.csv`` and ``protection.csv`` as the sidecar. The built-in ``ieee8500`` is one.
 """
