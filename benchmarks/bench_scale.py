@@ -72,15 +72,15 @@ def _run(feeder: str, episodes: int, gnn_n: int) -> dict:
         e.reset(seed=ep)
         for agent in e.agent_iter():
             t1 = time.perf_counter()
+            u.sim.mask(u.agent_index[agent])  # the mask first, with the per-event caches cold
+            t2 = time.perf_counter()
             obs, _, term, trunc, _ = e.last()
-            t_obs += time.perf_counter() - t1
+            t3 = time.perf_counter()
             if term or trunc:
                 e.step(None)
                 continue
-            k = u.agent_index[agent]
-            t2 = time.perf_counter()
-            u.sim.mask(k)
-            t_mask += time.perf_counter() - t2
+            t_mask += t2 - t1
+            t_obs += t3 - t1
             e.step(int(rng.choice(np.flatnonzero(obs["action_mask"]))))
             n_dec += 1
         wall += time.perf_counter() - t0
@@ -106,11 +106,12 @@ def _run(feeder: str, episodes: int, gnn_n: int) -> dict:
     for key, with_value in (("gnn_ms", False), ("gnn_full_ms", True)):
         lat = []
         with torch.inference_mode():
+            for obs, k in decisions[:10]:  # warm-up (first calls allocate)
+                net.act(builder.build(obs, k), h[k:k + 1], greedy=True, with_value=with_value)
             for i, (obs, k) in enumerate(decisions):
                 t0 = time.perf_counter()
                 net.act(builder.build(obs, k), h[k:k + 1], greedy=True, with_value=with_value)
-                if i >= 5:
-                    lat.append(time.perf_counter() - t0)
+                lat.append(time.perf_counter() - t0)
         out[key] = 1e3 * float(np.median(lat))
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
