@@ -115,6 +115,11 @@ class FeederSettings:
         road_spacing_km: block size of the road grid; 0 means ``territory_across_km / 10`` [0].
         protection: which devices of ``protection.csv`` to keep: ``sectionalizing`` (all: the
             published ones plus the added reclosers and load-break switches) or ``published``.
+        source_v_pu: voltage magnitude held at the source bus, pu (an imported circuit's Vsource
+            ``pu``) [1.0]; ``PowerFlowLimits.source_v_pu`` overrides it when set.
+        loss_sweeps: add DistFlow's loss terms to LinDistFlow by this many fixed-point sweeps
+            (0: plain, lossless LinDistFlow) [0]. For heavily loaded feeders (IEEE 8500 loses 10 %
+            of its power in its lines), where the lossless voltages are too high.
     """
 
     name: str
@@ -124,6 +129,8 @@ class FeederSettings:
     line_ampacity_a: float = 400.0
     road_spacing_km: float = 0.0
     protection: str = "sectionalizing"
+    source_v_pu: float = 1.0
+    loss_sweeps: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)

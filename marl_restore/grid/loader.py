@@ -32,6 +32,8 @@ import numpy as np
 from .feeder import (BRANCH_KINDS, PROTECTION_KINDS, PROTECTION_SCHEMES, S_BASE_KVA, Branch, Bus, Capacitor, Depot, Feeder, FeederSettings,
                      Load, ProtectiveDevice)
 from .io import FeederFormatError, Table, read_table
+from .opendss.cache import resolve_feeder_path
+from .opendss.importer import SOURCE_FILE
 from .powerflow import DEFAULT_LIMITS, lindistflow
 
 __all__ = ["load_feeder", "builtin_feeders", "load_folder", "derive_protection", "default_territory_km", "LineCode",
@@ -114,11 +116,11 @@ def _nodes_count(tab: Table, row: int, rec: dict, col: str = "n_phases") -> int:
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 #: upper bounds of the settings (each keeps the derived components and road graph bounded)
 _SETTING_MAX = {"territory_across_km": 500.0, "pole_spacing_m": 10_000.0, "customers_per_kw": 10.0,
-                "line_ampacity_a": 1e5, "road_spacing_km": 50.0}
+                "line_ampacity_a": 1e5, "road_spacing_km": 50.0, "source_v_pu": 1.5, "loss_sweeps": 100.0}
 #: settings that are text, not numbers
 _TEXT_SETTINGS = ("name", "protection")
-#: settings for which 0 means "derive"
-_SETTING_ZERO_OK = ("road_spacing_km", "territory_across_km")
+#: settings for which 0 means "derive" (or, for loss_sweeps, "none")
+_SETTING_ZERO_OK = ("road_spacing_km", "territory_across_km", "loss_sweeps")
 
 
 def read_settings(folder: Path) -> FeederSettings:
@@ -383,13 +385,26 @@ def _branch_of(tab: Table, members: list[_BranchRow]) -> Branch:
 
 def _check_radial(tab: Table, buses: tuple[Bus, ...], source: str, groups: dict[str, list[_BranchRow]],
                   branches: list[Branch]) -> None:
-    """The normal state (normally-open switches open) must be a tree that reaches every bus."""
+    """The normal state (normally-open switches open) must be a tree that reaches every bus.
+
+    A union-find forest decides (linear in the feeder size; a path search per branch was quadratic,
+    seconds on IEEE 8500); the path of the loop is searched only to report it.
+    """
     g = nx.Graph()
     g.add_nodes_from(b.name for b in buses)
+    root = {b.name: b.name for b in buses}
+
+    def find(x: str) -> str:
+        while root[x] != x:
+            root[x] = root[root[x]]
+            x = root[x]
+        return x
+
     for members, br in zip(groups.values(), branches):
         if br.normally_open:
             continue
-        if g.has_edge(br.from_bus, br.to_bus) or nx.has_path(g, br.from_bus, br.to_bus):
+        a, b = find(br.from_bus), find(br.to_bus)
+        if a == b:
             path = nx.shortest_path(g, br.from_bus, br.to_bus)
             others = [g.edges[a, b]["name"] for a, b in zip(path[:-1], path[1:])]
             hint = ("mark a tie switch normally_open=true" if br.kind in ("line", "switch")
@@ -399,7 +414,9 @@ def _check_radial(tab: Table, buses: tuple[Bus, ...], source: str, groups: dict[
                                             f"{', '.join(repr(o) for o in others)} (path {' - '.join(path)}): the "
                                             f"feeder is not radial in its normal state ({hint})")
         g.add_edge(br.from_bus, br.to_bus, name=br.name)
-    unreached = [b.name for b in buses if not nx.has_path(g, source, b.name)]
+        root[a] = b
+    src_root = find(source)
+    unreached = [b.name for b in buses if find(b.name) != src_root]
     if unreached:
         raise tab.error(None, f"{len(unreached)} bus(es) are not connected to source {source!r} in the normal "
                               f"state: {', '.join(unreached[:8])}")
@@ -501,8 +518,9 @@ def read_protection(folder: Path, branches: tuple[Branch, ...], buses: tuple[Bus
 def derive_protection(branches: Iterable[Branch], buses: dict[str, Bus], source: str) -> list[ProtectiveDevice]:
     """The default protection scheme when a folder has no ``protection.csv``.
 
-    A feeder breaker on the first branch out of the source, a fuse on every lateral tap (a line
-    with fewer phases than its from-bus) and on every distribution transformer.
+    A feeder breaker on the first branch out of the source (SCADA-controlled, ``remote``, as a
+    substation breaker is), a fuse on every lateral tap (a line with fewer phases than its
+    from-bus) and on every distribution transformer.
     """
     devices = []
     first = True
@@ -510,7 +528,7 @@ def derive_protection(branches: Iterable[Branch], buses: dict[str, Bus], source:
         if br.kind == "switch":
             continue
         if first and br.from_bus == source:
-            devices.append(ProtectiveDevice("CB1", br.name, "breaker"))
+            devices.append(ProtectiveDevice("CB1", br.name, "breaker", remote=True))
             first = False
         elif br.kind == "line" and br.n_phases < buses[br.from_bus].n_phases:
             devices.append(ProtectiveDevice(f"F_{br.name}", br.name, "fuse"))
@@ -626,7 +644,9 @@ def _data_root() -> Path:
 
 
 def builtin_feeders() -> tuple[str, ...]:
-    return tuple(sorted(p.name for p in _data_root().iterdir() if p.is_dir() and (p / "buses.csv").is_file()))
+    """Names of the feeders shipped in ``marl_restore/grid/data`` (CSV folders and OpenDSS feeder folders)."""
+    return tuple(sorted(p.name for p in _data_root().iterdir()
+                        if p.is_dir() and ((p / "buses.csv").is_file() or (p / SOURCE_FILE).is_file())))
 
 
 def _stamps(folder: Path) -> tuple:
@@ -645,16 +665,20 @@ def _load_cached(folder: str, stamps: tuple, protection: str | None) -> Feeder:
 
 
 def load_feeder(name_or_path: str | Path | Feeder, protection: str | None = None) -> Feeder:
-    """Load a built-in feeder by name (``"ieee13"``, ``"ieee123"``) or a feeder folder.
+    """Load a built-in feeder by name (``"ieee13"``, ``"ieee123"``, ``"ieee8500"``), a feeder folder
+    or an OpenDSS master file (``"path/to/Master.dss"``).
 
     A built-in name always means the built-in feeder (a folder of that name in the working
     directory is ``./ieee13``). Loaded feeders are cached per folder until one of its files changes.
+    An OpenDSS circuit (a ``.dss`` file, or a folder with ``opendss.csv`` and no feeder tables) is
+    imported once into a cached feeder folder (:mod:`marl_restore.grid.opendss`) and read from it.
     ``protection="published"`` keeps only the published protective devices and switches (the
     library's 0.2 model); the default is the feeder's ``protection`` setting (``sectionalizing``).
 
     Raises:
-        FeederFormatError: the folder is malformed (the message names file, row and problem).
-        FileNotFoundError: neither a built-in name nor an existing folder.
+        FeederFormatError: the folder is malformed (the message names file, row and problem), or
+            the OpenDSS circuit does not compile, has no source or is not radial.
+        FileNotFoundError: neither a built-in name nor an existing folder or ``.dss`` file.
     """
     if isinstance(name_or_path, Feeder):
         if protection is not None and protection != name_or_path.settings.protection:
@@ -665,8 +689,8 @@ def load_feeder(name_or_path: str | Path | Feeder, protection: str | None = None
         folder = _data_root() / text.lower()
     else:
         folder = Path(text)
-        if not folder.is_dir():
-            raise FileNotFoundError(
-                f"feeder {text!r} is neither a built-in feeder ({', '.join(builtin_feeders())}) nor a folder")
-    folder = folder.resolve()
+        if not folder.is_dir() and not (folder.is_file() and folder.suffix.lower() == ".dss"):
+            raise FileNotFoundError(f"feeder {text!r} is neither a built-in feeder ({', '.join(builtin_feeders())}) "
+                                    "nor a folder nor an OpenDSS .dss file")
+    folder = resolve_feeder_path(folder.resolve())
     return _load_cached(str(folder), _stamps(folder), protection)

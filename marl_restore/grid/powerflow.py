@@ -11,13 +11,20 @@ LinDistFlow (Baran & Wu 1989, linearised) on a radial network, per unit on
   2 (r P + x Q)``: a fixed tap bucks in reverse;
 * loads are constant PQ, capacitors constant Q (their kvar at 1 pu).
 
-Each call builds (or takes from a cache keyed by the energized-bus and switch-state bytes)
-the spanning tree of the energized closed network: BFS order from the source, the feeding
-branch of every bus and its orientation (a branch is walked ``to -> from`` when it is fed
-through a tie switch), the path matrix ``M`` (``M[j, b] = 1`` when branch ``b`` lies on the
-path from the source to bus ``j``) and the cumulative tap products. The numeric part is then
-two mat-vecs: ``P = M.T @ p``, and with ``U = W / T`` (``T`` = product of ``t^2`` from the
-source) ``U = W_0 - 2 M @ ((r P + x Q) * coef)`` with a per-branch coefficient that folds in the taps.
+Each call takes the supply tree of the configuration from :mod:`.supply_tree` (cached, keyed
+by the energized-bus and switch-state bytes): BFS order from the source, the feeding branch of
+every bus and its orientation, the cumulative tap products and a sparse LU of the tree. With
+``M`` the path matrix (``M[j, b] = 1`` when branch ``b`` lies on the path from the source to bus
+``j``) the numeric part is ``P = M.T @ p`` (``tree.subtree_sum``), and with ``U = W / T`` (``T`` =
+product of ``t^2`` from the source) ``U = W_0 - 2 M @ ((r P + x Q) * coef)`` (``tree.path_sum``)
+with a per-branch coefficient that folds in the taps; both are linear in the feeder size.
+
+With ``FeederSettings.loss_sweeps`` > 0 the loss terms of DistFlow are added by fixed-point
+sweeps on the same tree: ``l = (P^2 + Q^2) / W_send`` adds ``r l`` and ``x l`` to the flows of the
+branch and all above it, and ``W_child = a W_parent - c (2 (r P + x Q) - (r^2 + x^2) l)``; a
+diverging sweep (voltage collapse) marks the result infeasible (``collapsed``). The result also
+flags *phase-starved* buses (fed through a branch with fewer phases than they have), which the
+limits refuse (``PowerFlowLimits.phase_check``).
 
 Compared with the full AC power flow of :mod:`.ac` (pandapower 3.5) on the same equivalent,
 LinDistFlow overestimates voltages (it drops the loss terms, about 3 % of the head flow):
@@ -69,20 +76,32 @@ class PowerFlowLimits:
     ratings use the 400 A line ampacity (OpenDSS ``normamps``); 1.5 is the OpenDSS emergency
     rating (``emergamps`` = 600 A). The intact trunks carry 1.36 (ieee13) and 1.33 (ieee123)
     of the 400 A rating, so 1.0 would make the intact feeders infeasible."""
-    source_v_pu: float = 1.0
-    """Voltage magnitude held at the source bus, pu."""
+    source_v_pu: float | None = None
+    """Voltage magnitude held at the source bus, pu; ``None`` (default) takes the feeder's
+    ``settings.source_v_pu`` (1.0 for ieee13 and ieee123, the Vsource's 1.05 for ieee8500)."""
+    phase_check: bool = True
+    """Refuse a configuration that feeds a bus through fewer phases than it has (a phase-starved
+    bus: e.g. ieee123's single-phase tie Sw8 back-feeding the three-phase area behind Sw4). The
+    balanced equivalent would serve all its load; the unbalanced solution (OpenDSS) leaves the
+    missing phases dead. No normal state of the built-in feeders has a starved bus."""
 
     def validate(self) -> "PowerFlowLimits":
         """Raise ValueError naming the first bad field; return self when all are valid."""
         for f in fields(self):
             v = getattr(self, f.name)
+            if (f.name == "source_v_pu" and v is None) or f.name == "phase_check":
+                continue
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"PowerFlowLimits.{f.name} = {v!r} must be a positive finite number")
         if self.v_min_pu >= self.v_max_pu:
             raise ValueError(f"PowerFlowLimits.v_min_pu = {self.v_min_pu} must be below v_max_pu = {self.v_max_pu}")
-        if not 0.5 <= self.source_v_pu <= 1.5:
+        if self.source_v_pu is not None and not 0.5 <= self.source_v_pu <= 1.5:
             raise ValueError(f"PowerFlowLimits.source_v_pu = {self.source_v_pu} must lie in [0.5, 1.5]")
         return self
+
+    def source_for(self, feeder) -> float:
+        """The source voltage used for ``feeder``: this field, else the feeder's setting."""
+        return float(feeder.settings.source_v_pu if self.source_v_pu is None else self.source_v_pu)
 
 
 DEFAULT_LIMITS = PowerFlowLimits()
@@ -114,6 +133,12 @@ class LinDistFlowResult:
     load_served: np.ndarray
     feeder: object = field(repr=False)
     source_v_pu: float = 1.0
+    phase_starved: np.ndarray | None = None
+    """Per bus: energized through a path with fewer phases than the bus has (see
+    ``PowerFlowLimits.phase_check``)."""
+    collapsed: bool = False
+    """The loss sweeps (``FeederSettings.loss_sweeps``) diverged: no solution near the LinDistFlow
+    point (voltage collapse); the result holds the last converging sweep and is infeasible."""
 
     @property
     def served_kw(self) -> float:
@@ -132,8 +157,9 @@ class LinDistFlowResult:
     def feasible(self, limits: PowerFlowLimits | None = None) -> bool:
         lim = DEFAULT_LIMITS if limits is None else limits
         v = self.v_pu[self.bus_energized]
+        starved = lim.phase_check and self.phase_starved is not None and bool(self.phase_starved.any())
         return bool(np.all(v >= lim.v_min_pu) and np.all(v <= lim.v_max_pu)
-                    and np.all(self.loading <= lim.max_loading))
+                    and np.all(self.loading <= lim.max_loading)) and not starved and not self.collapsed
 
     def violations(self, limits: PowerFlowLimits | None = None) -> list[str]:
         """Human-readable violations, worst first within each kind (buses, then branches)."""
@@ -157,6 +183,12 @@ class LinDistFlowResult:
             s = math.hypot(self.p_kw[k], self.q_kvar[k])
             out.append(f"branch {br.name} ({br.from_bus}-{br.to_bus}): loading {self.loading[k]:.3f} "
                        f"({s:.0f} of {br.rating_kva:.0f} kVA) > max_loading {lim.max_loading}")
+        if self.collapsed:
+            out.append("the DistFlow loss sweeps diverge: no power-flow solution (voltage collapse)")
+        if lim.phase_check and self.phase_starved is not None and self.phase_starved.any():
+            idx = np.flatnonzero(self.phase_starved)
+            out.append(f"{len(idx)} bus(es) fed through fewer phases than they have: "
+                       + ", ".join(f.buses[i].name for i in idx[:8]) + (" ..." if len(idx) > 8 else ""))
         return out
 
 
@@ -219,7 +251,7 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     """
     d = feeder_arrays(feeder)
     sw, on, served = resolve_state(feeder, switch_closed, load_served, bus_energized, damaged)
-    v0 = DEFAULT_LIMITS.source_v_pu if limits is None else limits.source_v_pu
+    v0 = (DEFAULT_LIMITS if limits is None else limits).source_for(feeder)
     nb, nl = d.nb, d.nl
     if not on[d.source]:
         zb = np.zeros(nl)
@@ -233,11 +265,34 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     rows = t.load_row[served]
     np.add.at(p, rows, d.load_p[served] * load_scale)
     np.add.at(q, rows, d.load_q[served] * load_scale)
-    Pb = p @ t.M            # (n_used,) downstream sums
-    Qb = q @ t.M
+    Pb = t.subtree_sum(p)   # (n_used,) downstream sums
+    Qb = t.subtree_sum(q)
     drop = (t.r * Pb + t.x * Qb) * t.coef
-    U = v0 * v0 - 2.0 * (t.M @ drop)
+    U = v0 * v0 - 2.0 * t.path_sum(drop)
     W = U * t.T
+    sweeps = int(feeder.settings.loss_sweeps)
+    collapsed = False
+    if sweeps and len(t.used):
+        # DistFlow with its loss terms (Baran & Wu 1989), by fixed-point sweeps from the LinDistFlow
+        # point: l = (P^2 + Q^2) / W_send on every used branch adds r l and x l to the flows of the
+        # branch and all above it, and W_child = a W_parent - c (2 (r P + x Q) - (r^2 + x^2) l)
+        p_c, q_c = p[t.child_row], q[t.child_row]
+        z2 = t.r * t.r + t.x * t.x
+        step = np.inf
+        for _ in range(sweeps):
+            w_send = np.maximum(W[t.parent_row] * t.send_mul, 1e-6)
+            ell = (Pb * Pb + Qb * Qb) / w_send
+            P_new = t.lu.solve(p_c + t.r * ell)
+            Q_new = t.lu.solve(q_c + t.x * ell)
+            drop = (t.r * P_new + t.x * Q_new - 0.5 * z2 * ell) * t.coef
+            W_new = (v0 * v0 - 2.0 * t.path_sum(drop)) * t.T
+            new_step = float(np.max(np.abs(W_new - W)))
+            if not np.all(np.isfinite(W_new)) or W_new.min() <= 0.25 or new_step > step:
+                collapsed = True  # the sweeps diverge: no power-flow solution near (voltage collapse)
+                break
+            Pb, Qb, W, step = P_new, Q_new, W_new, new_step
+            if step < 1e-10:
+                break
     v = np.full(nb, np.nan)
     v[t.on_idx] = np.sqrt(np.maximum(W, 0.0))
     pk = np.zeros(nl)
@@ -245,7 +300,9 @@ def lindistflow(feeder, switch_closed=None, load_served=None, limits: PowerFlowL
     pk[t.used] = Pb * S_BASE_KVA
     qk[t.used] = Qb * S_BASE_KVA
     loading = np.hypot(pk, qk) * d.inv_rating
-    return LinDistFlowResult(v, pk, qk, loading, t.direction, on, served, feeder, v0)
+    starved = np.zeros(nb, bool)
+    starved[t.on_idx] = t.starved
+    return LinDistFlowResult(v, pk, qk, loading, t.direction, on, served, feeder, v0, starved, collapsed)
 
 
 def within_limits(feeder, switch_closed=None, load_served=None, limits: PowerFlowLimits | None = None,

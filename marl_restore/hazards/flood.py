@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._spatial import cholesky_jitter, pairwise_distance_km, points_km
+from .field import EXACT_MAX_SITES, sample_exponential_field
 
 __all__ = [
     "pairwise_distance_km",
@@ -40,6 +41,9 @@ def exponential_covariance(xy_km, sigma_m, ell_km) -> np.ndarray:
 def sample_gp_m(rng: np.random.Generator, xy_km, sigma_m, ell_km, size=None) -> np.ndarray:
     """Zero-mean GP draws with exponential covariance at the sites.
 
+    Exact (Cholesky) up to ``EXACT_MAX_SITES`` sites, the circulant-embedding grid draw of
+    :mod:`marl_restore.hazards.field` above.
+
     Args:
         rng: Random generator.
         xy_km: Site coordinates (km), shape (n, 2).
@@ -50,6 +54,10 @@ def sample_gp_m(rng: np.random.Generator, xy_km, sigma_m, ell_km, size=None) -> 
     Returns:
         Perturbation (m).
     """
+    if len(points_km(xy_km)) > EXACT_MAX_SITES:  # a utility feeder: the grid draw (hazards/field.py)
+        if not sigma_m >= 0:
+            raise ValueError(f"sigma_m must be >= 0, got {sigma_m}")
+        return sigma_m * sample_exponential_field(rng, xy_km, ell_km, size)
     cov = exponential_covariance(xy_km, sigma_m, ell_km)
     n = cov.shape[0]
     k = 1 if size is None else int(size)

@@ -10,7 +10,7 @@ Two presets (:meth:`SimConfig.preset`):
 * ``"paper"``: the paper's setting (and the library's 0.2 rules): 12 h shifts for every crew from
   t=0, every crew a line crew, travel plus the repair estimate must fit the remaining shift,
   stateless protection, no patrols, closing refused into any newly reached known fault, opening
-  always allowed.
+  always allowed, and no phase check (0.2 served a bus fed through fewer phases than it has).
 """
 
 from __future__ import annotations
@@ -175,7 +175,8 @@ class SimConfig:
         if name == "paper":
             base = replace(base, crew_mix="line", shift_h=12.0, rest_h=12.0, shift_starts_h=(), job_rule="fit",
                            max_crews_per_job=1, fuse_latch=False, switch_rules="paper", reveal_on_energize=False,
-                           patrols=False, tree_work=False)
+                           patrols=False, tree_work=False,
+                           limits=replace(base.limits, phase_check=False))  # 0.2 had no phase check
         return replace(base, **overrides)
 
     @property

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..grid.powerflow import within_limits
+from ..grid.supply_tree import supply_tree
 
 __all__ = ["NetworkState", "limits_ok"]
 
@@ -27,7 +28,7 @@ def limits_ok(feeder, switch_closed, load_served, bus_energized, limits, open_br
     (``lindistflow`` does not handle a tree without branches).
     """
     if int(np.sum(bus_energized)) <= 1:
-        return limits.v_min_pu <= limits.source_v_pu <= limits.v_max_pu
+        return limits.v_min_pu <= limits.source_for(feeder) <= limits.v_max_pu
     return within_limits(feeder, switch_closed, load_served, limits, bus_energized=bus_energized,
                          open_branches=open_branches)
 
@@ -345,8 +346,22 @@ class NetworkState:
             if not self._closing_ok(self.switch_closed, s, faulted):
                 continue  # a loop, a known fault (or a trip) or nothing new would be energized
             bus_on, served = self._known_state(trial)
-            ok[s] = limits_ok(self.feeder, trial, served, bus_on, self.limits, self.blown_fuse_branches())
+            ok[s] = limits_ok(self.feeder, trial, served, bus_on, self.limits, self.blown_fuse_branches()) \
+                and not self._starves(trial)
         return ok
+
+    def _starves(self, switch_closed: np.ndarray) -> bool:
+        """Whether the configuration would feed some bus it reaches (energized now or once repaired)
+        through fewer phases than the bus has (``PowerFlowLimits.phase_check``). Phase coverage
+        depends on the supply paths only, so a closing checked on today's energized buses alone
+        would starve buses as soon as a repair (or a re-fusing) below it re-energizes them: the
+        check covers every bus the switches reach with all fuses in."""
+        if not self.limits.phase_check:
+            return False
+        on = self.topo.reach(switch_closed)[0][self.topo.bus_section]
+        if int(on.sum()) <= 1:
+            return False
+        return bool(supply_tree(self.feeder, on, switch_closed).starved.any())
 
     def _known_served_kw(self, switch_closed: np.ndarray) -> tuple[float, float]:
         """(all, critical) kW served under the known damage with the given switch states."""
@@ -410,7 +425,7 @@ class NetworkState:
                 bus_on, served = self._known_state(trial2)
                 kw2 = self.topo.kw_of(served) - base
                 if kw2 > best and limits_ok(self.feeder, trial2, served, bus_on, self.limits,
-                                            self.blown_fuse_branches()):
+                                            self.blown_fuse_branches()) and not self._starves(trial2):
                     best = kw2
             out[s, 2] = best
         return out
