@@ -186,7 +186,10 @@ def _forged_size(p: Path) -> None:
 
     from marl_restore.policies import pretrained_path
 
+    from marl_restore.models.checkpoint import feature_layout
+
     ck = torch.load(pretrained_path("ieee13"), weights_only=True)
+    ck["features"] = feature_layout()  # passes the layout check: the size check must catch it
     ck["model_config"] = {**ck["model_config"], "hidden": 30000}
     ck["state_dict"] = {}
     torch.save(ck, p)

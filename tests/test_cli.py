@@ -80,9 +80,15 @@ def test_eval_bad_inputs():
 def test_checkpoint_option(tmp_path):
     r = runner.invoke(app, ["simulate", "--policy", "mappo", "--checkpoint", str(tmp_path / "none.pt")])
     assert r.exit_code == 2 and "no such checkpoint file" in r.output
-    from marl_restore.policies import pretrained_path
+    import torch
 
-    ck = pretrained_path("ieee13")
+    from marl_restore.models import RestorationPolicyNet
+    from marl_restore.models.checkpoint import save_checkpoint
+    from marl_restore.train.config import TrainConfig
+
+    torch.manual_seed(0)  # a user's own (here untrained) checkpoint of this version's layout
+    ck = save_checkpoint(tmp_path / "mine.pt", RestorationPolicyNet(hidden=8, layers=1, gru_hidden=8), None,
+                         TrainConfig(feeders=("ieee13",), crews=(3,), hidden=8, layers=1, gru_hidden=8), 1, None)
     r = runner.invoke(app, ["simulate", "--feeder", "ieee13", "--crews", "3", "--family", "flood", "--seed", "1",
                             "--policy", "mappo", "--checkpoint", str(ck), "--horizon-h", "48"])
     assert r.exit_code == 0, r.output

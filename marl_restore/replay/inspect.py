@@ -106,7 +106,7 @@ class Replay:
     def state_at(self, t_h: float) -> dict:
         """Damage known and unknown, crews' last status and the energized share at ``t_h``."""
         names = self.header["component_names"]
-        tol = t_h + 1e-9
+        tol = round(t_h, 6) + 1e-9  # records keep times to 1e-6 h (as the viewer does, to the microsecond)
         times = self.damage_times()
         damaged = set(int(i) for i in self.header.get("damaged", []))
         known = {c for c, (tk, _) in times.items() if tk <= tol}

@@ -63,10 +63,12 @@ def _feeder_of(rep: Replay, feeder: str | None):
     cfg = rep.header.get("config")
     names = [feeder] if feeder else [n for n in ((cfg or {}).get("feeder") if isinstance(cfg, dict) else None,
                                                  rep.header.get("feeder")) if n]
+    # the protection view it was recorded with (files from before operations v2: the published one)
+    protection = cfg.get("protection", "published") if isinstance(cfg, dict) else "published"
     err = None
     for name in dict.fromkeys(names):
         try:
-            return load_feeder(str(name))
+            return load_feeder(str(name), protection=None if protection is None else str(protection))
         except (FileNotFoundError, FeederFormatError, ValueError) as exc:
             err = exc
     hint = "" if feeder else "; pass the feeder folder with --feeder"

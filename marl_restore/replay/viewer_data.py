@@ -127,17 +127,13 @@ def feeder_geometry(feeder) -> dict:
     }
 
 
-def _switch_comp(feeder) -> dict[int, int]:
-    return {int(s): c for c, s in enumerate(feeder.topology.comp_switch) if s >= 0}
-
-
 # ---------------------------------------------------------------------------------------- energization
 def energized_buses(rep: Replay, feeder) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per ``state`` record: its time, the energized buses and the served kW under the true damage.
 
     The simulator's energization (``feeder.topology.state``) is re-run on the damage and switch
-    states rebuilt from the log (repairs and switch operations up to each record); the served kW
-    it gives matches the record's own ``served_kw``.
+    states rebuilt from the log (repairs and switch operations up to each record, the blown fuses
+    each record lists); the served kW it gives matches the record's own ``served_kw``.
     """
     topo = feeder.topology
     damaged = np.zeros(feeder.components.n, bool)
@@ -147,8 +143,9 @@ def energized_buses(rep: Replay, feeder) -> tuple[np.ndarray, np.ndarray, np.nda
     times, rows, served = [], [], []
     cache = None
     ev = rep.events
-    cols = [_col(ev, c) for c in ("event", "t_h", "component", "switch", "operated", "closed")]
-    for kind, t, c, sw, op, cl in zip(*cols):
+    cols = [_col(ev, c) for c in ("event", "t_h", "component", "switch", "operated", "closed", "blown")]
+    blown = None  # fuses that stay open until re-fused (operations v2): each state record lists them
+    for kind, t, c, sw, op, cl, bl in zip(*cols):
         if kind == "repair_end":
             damaged[int(c)] = False
             cache = None
@@ -156,8 +153,13 @@ def energized_buses(rep: Replay, feeder) -> tuple[np.ndarray, np.ndarray, np.nda
             closed[sw_index[sw]] = bool(cl)
             cache = None
         elif kind == "state":
+            if isinstance(bl, list):
+                now = np.zeros(len(topo.fuse_device), bool)
+                now[np.asarray(bl, np.int64)] = True
+                if blown is None or not np.array_equal(now, blown):
+                    blown, cache = now, None
             if cache is None:
-                bus_on, load_on = topo.state(damaged, closed)
+                bus_on, load_on = topo.state(damaged, closed, blown)
                 cache = (bus_on.copy(), float(topo.load_kw[load_on].sum()))
             times.append(float(t))
             rows.append(cache[0])
@@ -185,7 +187,6 @@ def crew_keyframes(rep: Replay, feeder) -> list[list[tuple[int, int, int]]]:
     edge_of = {}
     for j, (a, b) in enumerate(roads.edges):
         edge_of[(int(a), int(b))] = edge_of[(int(b), int(a))] = j
-    sw_comp = _switch_comp(feeder)
 
     def cut(k: int, t: float) -> None:
         """Drop keyframes after ``t``, ending the list at the crew's (interpolated) position at ``t``."""
@@ -201,12 +202,20 @@ def crew_keyframes(rep: Replay, feeder) -> list[list[tuple[int, int, int]]]:
         if t0 < t:
             fr.append([t, x0 + w * (x1 - x0), y0 + w * (y1 - y0)])
 
-    def target_xy(task: str, target: int) -> np.ndarray:
+    topo = feeder.topology
+
+    def target_xy(task: str, target: int, last_node: int) -> np.ndarray:
+        """Where a trip of ``task`` ends: the site, or (a patrol's section head, a road to clear)
+        the road node the trip drives to."""
         if task == "repair":
             return comps.xy_km[target]
         if task == "switch":
-            return comps.xy_km[sw_comp[target]]
-        return depots[target]
+            return comps.xy_km[topo.switch_comp[target]]
+        if task == "refuse":
+            return comps.xy_km[topo.fuse_comp[target]]
+        if task == "return":
+            return depots[target]
+        return roads.xy_km[last_node]
 
     ev, dec = rep.events, rep.decisions
     trips = ev[ev["event"] == "trip"]
@@ -232,7 +241,7 @@ def crew_keyframes(rep: Replay, feeder) -> list[list[tuple[int, int, int]]]:
             for n, s in zip(nodes, cum):  # time at each node: its share of the trip's effective km
                 frac = (pre + float(s)) / total if total > 0 else 1.0
                 frames[k].append([t + frac * (t_end - t), *roads.xy_km[n]])
-            frames[k].append([t_end, *target_xy(task, tg)])
+            frames[k].append([t_end, *target_xy(task, tg, nodes[-1] if nodes else -1)])
     elif len(dec):
         for t, c, kind, x, y, eta, loc in zip(dec["t_h"], dec["crew"], dec["kind"], _col(dec, "x_km"),
                                               _col(dec, "y_km"), _col(dec, "eta_h"), _col(dec, "location_km")):

@@ -350,18 +350,20 @@ class NetworkState:
                 and not self._starves(trial)
         return ok
 
-    def _starves(self, switch_closed: np.ndarray) -> bool:
-        """Whether the configuration would feed some bus it reaches (energized now or once repaired)
-        through fewer phases than the bus has (``PowerFlowLimits.phase_check``). Phase coverage
-        depends on the supply paths only, so a closing checked on today's energized buses alone
-        would starve buses as soon as a repair (or a re-fusing) below it re-energizes them: the
-        check covers every bus the switches reach with all fuses in."""
+    def _starves(self, switch_closed: np.ndarray, blown: np.ndarray | None = None) -> bool:
+        """Whether the configuration (switches, blown fuses: default the current ones) would feed
+        some bus it reaches (energized now or once repaired) through fewer phases than the bus has
+        (``PowerFlowLimits.phase_check``). Phase coverage depends on the supply paths only, so a
+        closing checked on today's energized buses alone would starve buses as soon as a repair
+        below it re-energizes them; a re-fusing extends the reach and is checked the same way."""
         if not self.limits.phase_check:
             return False
-        on = self.topo.reach(switch_closed)[0][self.topo.bus_section]
+        blown = self._blown if blown is None else blown
+        on = self.topo.reach(switch_closed, blown)[0][self.topo.bus_section]
         if int(on.sum()) <= 1:
             return False
-        return bool(supply_tree(self.feeder, on, switch_closed).starved.any())
+        open_br = self.topo.fuse_branch[np.asarray(blown, bool)] if blown is not None else None
+        return bool(supply_tree(self.feeder, on, switch_closed, open_br).starved.any())
 
     def _known_served_kw(self, switch_closed: np.ndarray) -> tuple[float, float]:
         """(all, critical) kW served under the known damage with the given switch states."""
@@ -432,7 +434,9 @@ class NetworkState:
 
     # ------------------------------------------------------------------ fuses
     def fuse_refusable(self) -> np.ndarray:
-        """Per fuse: blown, and no known unrepaired fault would blow it again."""
+        """Per fuse: blown, no known unrepaired fault would blow it again, and putting it back keeps
+        the network radial (its lateral is not back-fed through a tie), starves no bus and stays
+        within the LinDistFlow limits under the known damage."""
         def f():
             out = np.zeros(len(self.blown), bool)
             if not self.fuse_latch:
@@ -443,18 +447,50 @@ class NetworkState:
                 trial = self.blown.copy()
                 trial[fz] = False
                 trips = topo.trips(known_f, self.switch_closed, trial)
-                out[fz] = int(topo.fuse_device[fz]) not in trips and -1 not in trips
+                if int(topo.fuse_device[fz]) in trips or -1 in trips:
+                    continue  # a known fault below it (or in the source section) would blow it again
+                if not topo.is_radial(self.switch_closed, trial) or self._starves(self.switch_closed, trial):
+                    continue  # its lateral is back-fed through a tie: re-fusing would close a loop
+                bus_on, served = self._known_state(self.switch_closed, trial)
+                out[fz] = limits_ok(self.feeder, self.switch_closed, served, bus_on, self.limits,
+                                    topo.fuse_branch[trial])
             return out
         return self._cached("fuse_ok", f)
 
+    def _refused_chain(self, fz: int) -> np.ndarray:
+        """Blown fuses after re-fusing ``fz`` and then every blown fuse below it that no known fault
+        would blow again (nested laterals: the storm blows each fuse above its own fault, so a
+        re-fusing whose own section holds no load unlocks the laterals below it)."""
+        topo = self.topo
+        trial = self.blown.copy()
+        trial[fz] = False
+        sub = topo.subtrees(self.switch_closed)  # with every fuse in: the laterals below this one
+        down = topo.device_down_section(int(topo.fuse_device[fz]), self.switch_closed)
+        below = sub.get(down)
+        if below is None:
+            return trial
+        cand = [int(g) for g in np.flatnonzero(trial)
+                if below[topo.device_sections[topo.fuse_device[g]]].all()]
+        if not cand:
+            return trial
+        trial[cand] = False
+        known_f = topo.faulted_sections(self.known)
+        for _ in range(len(cand)):  # put back the fuses that a known fault would blow again
+            trips = topo.trips(known_f, self.switch_closed, trial)
+            again = [g for g in cand if not trial[g] and int(topo.fuse_device[g]) in trips]
+            if not again:
+                break
+            trial[again] = True
+        return trial
+
     def fuse_gain_kw(self) -> np.ndarray:
-        """Per fuse: (kW, critical kW) served gained by re-fusing it now under the known damage."""
+        """Per fuse: (kW, critical kW) served gained under the known damage by re-fusing it now and
+        then the blown fuses below it that would hold (see :meth:`_refused_chain`)."""
         def f():
             out = np.zeros((len(self.blown), 2))
             base, base_crit = self._known_served_kw(self.switch_closed)
             for fz in np.flatnonzero(self.fuse_refusable()):
-                trial = self.blown.copy()
-                trial[fz] = False
+                trial = self._refused_chain(int(fz))
                 served = self._known_state(self.switch_closed, trial)[1]
                 kw = self.topo.load_kw[served]
                 out[fz] = (float(kw.sum()) - base, float(kw[self.topo.load_critical[served]].sum()) - base_crit)

@@ -160,8 +160,9 @@ class Simulator:
         """Record served load, critical loads served and cumulative travel (replays rebuild metrics)."""
         if self.record:
             crit = self.feeder.topology.load_critical
+            extra = {"blown": [int(i) for i in np.flatnonzero(self.net.blown)]} if self.config.fuse_latch else {}
             self._log("state", served_kw=float(self.feeder.topology.load_kw[served].sum()),
-                      critical_served=[int(v) for v in served[crit]], travel_km=float(self.metrics.travel_km))
+                      critical_served=[int(v) for v in served[crit]], travel_km=float(self.metrics.travel_km), **extra)
 
     def _log(self, kind: str, **kw) -> None:
         if self.record:

@@ -7,6 +7,7 @@ import pytest
 
 from marl_restore.envs import env as make_env
 from marl_restore.policies import make_policy
+from marl_restore.grid import load_feeder
 from marl_restore.replay import ReplayFormatError, load_replay, read_episode, write_episode
 from marl_restore.replay.recorder import RecordingEnv, record_episode
 
@@ -37,8 +38,12 @@ def test_recorded_episode_loads_and_rebuilds_metrics(recorded):
     assert rep.header["feeder"] == "ieee123" and rep.header["scenario_seed"] == 2
     assert len(rep.decisions) == metrics["decisions"]
     rebuilt = rep.rebuild_metrics()
-    assert rebuilt["ens_mwh"] == pytest.approx(metrics["ens_mwh"], rel=1e-9)
-    assert rebuilt["crit_t95_min"] == pytest.approx(metrics["crit_t95_min"], rel=1e-9)
+    # event times are written to 1e-6 h: each state interval may be off by that much, at most the
+    # whole feeder unserved
+    n_states = int((rep.events["event"] == "state").sum())
+    tol = n_states * 1e-6 * sum(ld.kw for ld in load_feeder("ieee123").loads) / 1000.0
+    assert rebuilt["ens_mwh"] == pytest.approx(metrics["ens_mwh"], abs=tol)
+    assert rebuilt["crit_t95_min"] == pytest.approx(metrics["crit_t95_min"], abs=60 * 1e-6)
     assert rebuilt["travel_km"] == pytest.approx(metrics["travel_km"], rel=1e-9)
     assert rebuilt["replans"] == metrics["replans"] and rebuilt["repairs"] == metrics["repairs"]
 
