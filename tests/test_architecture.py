@@ -19,7 +19,7 @@ import marl_restore
 
 ROOT = Path(marl_restore.__file__).parent
 #: rank of each unit (a subpackage, or a top-level module); equal ranks may not import each other
-RANK = {"__init__": 0, "_atomic": 0, "workers": 0, "grid": 1, "hazards": 2, "sim": 3, "envs": 4, "models": 5,
+RANK = {"__init__": 0, "_atomic": 0, "workers": 0, "grid": 1, "hazards": 2, "sim": 3, "envs": 4, "opt": 4, "models": 5,
         "policies": 6, "train": 7, "replay": 7, "eval": 8, "cli": 9}
 
 

@@ -9,12 +9,13 @@ Layer: above ``envs`` and ``models``, below ``train``, ``eval`` and ``replay``. 
 
 from importlib import import_module
 
-from .episode import METRIC, METRICS, TIMING_METRICS, Metric, run_episode, timing_summary
+from .episode import METRIC, METRICS, TIMING_METRICS, Metric, reveal_truth, run_episode, timing_summary
 from .heuristics import GreedyValuePolicy, SwitchGreedyPolicy, TravelAwarePolicy, switch_rate, value_rate
+from .hindsight import HindsightPolicy
 from .pretrained import pretrained_path, shipped_feeders
 from .protocol import HoldPolicy, Policy, RandomPolicy, available_policies, env_info, make_policy, policy_module, register
 
-__all__ = ["GreedyValuePolicy", "HoldPolicy", "LearnedPolicy", "METRIC", "METRICS", "Metric", "Policy", "RandomPolicy",
+__all__ = ["GreedyValuePolicy", "HindsightPolicy", "HoldPolicy", "LearnedPolicy", "METRIC", "METRICS", "Metric", "Policy", "RandomPolicy", "reveal_truth",
            "SwitchGreedyPolicy", "TIMING_METRICS", "TravelAwarePolicy", "available_policies", "env_info", "make_policy",
            "policy_module", "pretrained_path", "register", "run_episode", "shipped_feeders", "switch_rate", "timing_summary", "value_rate"]
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from .protocol import Policy, env_info
 
-__all__ = ["run_episode", "Metric", "METRICS", "METRIC", "TIMING_METRICS", "timing_summary"]
+__all__ = ["run_episode", "reveal_truth", "Metric", "METRICS", "METRIC", "TIMING_METRICS", "timing_summary"]
 
 
 class Metric(NamedTuple):
@@ -66,6 +66,14 @@ def timing_summary(runtime_ms: list[float], replans: int) -> dict:
     return {"runtime_ms_per_decision": float(rt.mean()), "runtime_ms_per_replan": float(rt.sum() / max(replans, 1))}
 
 
+def reveal_truth(env, policy) -> None:
+    """Give a hindsight policy (``uses_hindsight = True``) the episode's true scenario, after its
+    reset; every other policy sees only observations."""
+    if getattr(policy, "uses_hindsight", False):
+        u = env.unwrapped
+        policy.see_scenario(u.scenario, u.feeder, u.sim.config)
+
+
 def run_episode(env, policy: Policy, options: dict | None = None, seed: int | None = None,
                 on_step: Callable[[float], None] | None = None,
                 on_turn: Callable[[str, float, bool, bool, dict], None] | None = None) -> dict:
@@ -86,6 +94,7 @@ def run_episode(env, policy: Policy, options: dict | None = None, seed: int | No
     """
     env.reset(seed=seed, options=options)
     policy.reset(env_info(env), seed=seed)
+    reveal_truth(env, policy)
     sim = env.unwrapped.sim
     runtime_ms: list[float] = []
     for agent in env.agent_iter():
