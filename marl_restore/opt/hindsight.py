@@ -61,7 +61,8 @@ from ..sim.fleet import Fleet
 from ..sim.metrics import hourly_integral
 from ._highs import LinearModel, solve
 
-__all__ = ["HindsightResult", "hindsight_bound", "section_dominators", "duty_hours", "release_h", "road_windows_h", "bucket_edges_h"]
+__all__ = ["HindsightResult", "hindsight_bound", "section_dominators", "duty_hours", "release_h", "road_windows_h", "bucket_edges_h",
+           "restoration_order"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -444,3 +445,81 @@ def hindsight_bound(feeder, config, scenario, fine_h: float = 1.0, integer: bool
     bound = max(0.0, bound - 1e-6 * max(1.0, abs(bound)))
     return HindsightResult(float(bound), float(obj), sol.status, jobs, completion,
                            time.perf_counter() - t_start, int(V.n), int(len(R.lo)))
+
+
+def restoration_order(feeder, config, scenario) -> np.ndarray:
+    """A sequence of the scenario's damaged components from the model's structure (full information).
+
+    Faulted sections form a forest: the parent of a faulted section is the deepest faulted section
+    among its dominators (every path from the source crosses it), so a section can be lit only after
+    all its ancestors are repaired. Each node weighs the kW it lights once it and its ancestors are
+    done (its own loads and those of the fault-free sections whose deepest faulted dominator it is);
+    a damaged service transformer is a leaf under its section's node weighing its own load. Each
+    node's work is its jobs' true single-crew repair hours plus half the clearing (tree crews do
+    that in parallel). Horn's rule for a single machine with out-tree precedence then merges,
+    repeatedly, the node of highest weight-per-hour into its parent (the parent's sequence followed
+    by the child's), which minimises the weighted completion time on one crew; the roots' sequences
+    follow in order of their ratios. Jobs inside a node come longest first (so that parallel crews
+    finish the node together). Components that light nothing come last, by repair time.
+    """
+    topo = feeder.topology
+    damaged = np.asarray(scenario.damaged, bool)
+    jobs = np.flatnonzero(damaged)
+    if not len(jobs):
+        return jobs
+    rep = np.nan_to_num(np.asarray(scenario.repair_h, float), nan=0.0)
+    clr = np.where(np.asarray(scenario.needs_clearing, bool) & bool(config.tree_work),
+                   np.nan_to_num(np.asarray(scenario.clear_h, float), nan=0.0), 0.0)
+    work = rep + 0.5 * clr
+    dom = section_dominators(topo)
+    sec_jobs: dict[int, list[int]] = {}
+    svc_jobs = []
+    for c in jobs:
+        if topo.comp_is_service[c]:
+            svc_jobs.append(int(c))
+        else:
+            sec_jobs.setdefault(int(topo.comp_section[c]), []).append(int(c))
+    faulted = set(sec_jobs)
+    # depth of each section along its dominator chain (the chain is ordered by its length)
+    def deepest(sct: int, exclude_self: bool) -> int:
+        cands = [j for j in dom[sct] if j in faulted and not (exclude_self and j == sct)]
+        return int(max(cands, key=lambda j: len(dom[j]))) if cands else -1
+
+    nodes: dict[int, dict] = {}
+    for j in faulted:
+        nodes[j] = {"w": 0.0, "p": float(sum(work[c] for c in sec_jobs[j])), "seq": sorted(sec_jobs[j], key=lambda c: -work[c]),
+                    "parent": deepest(j, True)}
+    load_sec = topo.bus_section[topo.load_bus]
+    svc_of = {int(topo.load_service_comp[li]): li for li in range(len(load_sec)) if topo.load_service_comp[li] >= 0}
+    for li, sct in enumerate(load_sec):
+        c = int(topo.load_service_comp[li])
+        if c >= 0 and damaged[c]:
+            continue  # weighs on its transformer's leaf
+        j = deepest(int(sct), False)
+        if j >= 0:
+            nodes[j]["w"] += float(topo.load_kw[li])
+    for c in svc_jobs:
+        li = svc_of.get(c)
+        kw = float(topo.load_kw[li]) if li is not None else 0.0
+        parent = deepest(int(load_sec[li]), False) if li is not None else -1
+        nodes[("svc", c)] = {"w": kw, "p": float(work[c]), "seq": [c], "parent": parent}
+    # Horn's rule: merge the best non-root node into its parent until only roots remain
+    alive = dict(nodes)
+    while True:
+        cand = [k for k, v in alive.items() if v["parent"] != -1]
+        if not cand:
+            break
+        k = max(cand, key=lambda k: (alive[k]["w"] / max(alive[k]["p"], 1e-9), str(k)))
+        par = alive[k]["parent"]
+        pn = alive[par]
+        pn["w"] += alive[k]["w"]
+        pn["p"] += alive[k]["p"]
+        pn["seq"] = pn["seq"] + alive[k]["seq"]
+        for v in alive.values():
+            if v["parent"] == k:
+                v["parent"] = par
+        del alive[k]
+    roots = sorted(alive.values(), key=lambda v: (-v["w"] / max(v["p"], 1e-9), v["seq"][0]))
+    order = [c for v in roots if v["w"] > 0 for c in v["seq"]]
+    rest = sorted((c for v in roots if v["w"] <= 0 for c in v["seq"]), key=lambda c: work[c])
+    return np.asarray(order + rest, np.int64)

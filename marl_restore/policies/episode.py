@@ -71,7 +71,7 @@ def reveal_truth(env, policy) -> None:
     reset; every other policy sees only observations."""
     if getattr(policy, "uses_hindsight", False):
         u = env.unwrapped
-        policy.see_scenario(u.scenario, u.feeder, u.sim.config)
+        policy.see_scenario(u.scenario, u.feeder, u.sim.config, u.config)
 
 
 def run_episode(env, policy: Policy, options: dict | None = None, seed: int | None = None,

@@ -1,4 +1,4 @@
-"""The hindsight incumbent: the bound's plan played through the real simulator.
+"""The hindsight incumbent: schedules from the hindsight model played through the real simulator.
 
 ``hindsight`` is not a dispatch policy a utility could run: it reads the true scenario (every
 fault, hidden or not, with its true repair and clearing time) through :meth:`see_scenario`, which
@@ -6,65 +6,61 @@ fault, hidden or not, with its true repair and clearing time) through :meth:`see
 ``uses_hindsight = True``. Everything else goes through the env as for every other method: it
 acts on observations, under the same masks and rules, so its ENS is an achievable one.
 
-At reset it solves the hindsight model of :mod:`marl_restore.opt.hindsight` and keeps the plan's
-completion time of every job. A crew then:
+At reset it solves the hindsight model of :mod:`marl_restore.opt.hindsight` (the bound) and
+sequences the model's jobs (:func:`~marl_restore.opt.hindsight.restoration_order`: Horn's rule
+on the forest of faulted sections). A :class:`PlanFollower` plays that sequence:
 
-* operates a switch or re-fuses when that restores more MW per hour than its planned repair
+* it operates a switch or re-fuses when that restores more MW per hour than its next repair
   (``switch-greedy``'s rates);
-* a line crew takes the known job that the plan completes first, counting its drive
-  (``plan_h + travel_h``); it joins a job a crew already works only when no unclaimed planned job
-  is as early (two crews on two jobs of one section do more than two on one);
-* patrols the section of the earliest planned job that is still hidden, when that job comes
-  before every job it could start (assessors patrol hidden planned damage first);
-* a tree crew clears the spans in plan order;
-* otherwise does what ``switch-greedy`` would.
+* a line crew takes the known job earliest in the sequence (plus its drive in hours); it joins a
+  job another crew has only when no free job comes within ``join_slack`` places (two crews on
+  two jobs of one section do more than two on one);
+* it patrols the section of the earliest hidden job when that job comes before every job it could
+  start (assessors patrol hidden planned damage first);
+* a tree crew clears the spans in sequence order; otherwise it does what ``switch-greedy`` would.
+
+In hindsight the incumbent then plays, on a private copy of the env with the same scenario, the
+follower with two join rules and the heuristics ``switch-greedy``, ``greedy-value`` and
+``travel-aware``, and keeps the schedule with the least ENS: never worse than a heuristic, and the
+sequence wherever it pays.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..envs.observation import COLUMNS, SHIFT_SCALE_H, TRAVEL_SCALE_H
+from ..envs.observation import COLUMNS, TRAVEL_SCALE_H
 from ..sim.fleet import TYPE_NAMES
 from .heuristics import SwitchGreedyPolicy, value_rate
-from .protocol import register
+from .protocol import make_policy, register
 
-__all__ = ["HindsightPolicy"]
+__all__ = ["HindsightPolicy", "PlanFollower"]
 
 _C, _K, _P = COLUMNS["component"], COLUMNS["crew"], COLUMNS["section"]
 _TYPES = _K.prefix("type_")
+#: the schedules the incumbent compares in hindsight (besides the sequence followers)
+HEURISTICS = ("switch-greedy", "greedy-value", "travel-aware")
 
 
-@register("hindsight")
-class HindsightPolicy(SwitchGreedyPolicy):
-    """Follows the hindsight model's plan (see the module docstring)."""
+class PlanFollower(SwitchGreedyPolicy):
+    """Plays a job sequence (see the module docstring); ``damaged`` is the true damage."""
 
-    uses_hindsight = True
-
-    def __init__(self, critical_weight: float = 2.0, blocked_weight: float = 0.1, lookahead_weight: float = 0.5,
-                 integer: bool = False, time_limit_s: float = 30.0):
+    def __init__(self, order: np.ndarray, damaged: np.ndarray, comp_section: np.ndarray, join_slack: float = 3.0,
+                 travel_weight: float = 1.0, critical_weight: float = 2.0, blocked_weight: float = 0.1,
+                 lookahead_weight: float = 0.5):
         super().__init__(critical_weight, blocked_weight, lookahead_weight)
-        self.integer = integer
-        self.time_limit_s = time_limit_s
-        self.plan_h: np.ndarray | None = None
-        self.result = None
+        self.pos = np.full(len(damaged), np.inf)
+        self.pos[np.asarray(order, np.int64)] = np.arange(len(order), dtype=float)
+        self.damaged = np.asarray(damaged, bool).copy()
+        self.comp_section = comp_section
+        self.join_slack = join_slack
+        self.travel_weight = travel_weight
 
-    def see_scenario(self, scenario, feeder, sim_config) -> None:
-        """The truth of this episode: solve the hindsight model and keep its plan."""
-        from ..opt.hindsight import hindsight_bound
-
-        self.result = hindsight_bound(feeder, sim_config, scenario, integer=self.integer,
-                                      time_limit_s=self.time_limit_s)
-        plan = np.full(feeder.components.n, np.inf)
-        plan[self.result.jobs] = self.result.completion_h
-        self.plan_h = plan
-        self.damaged = np.asarray(scenario.damaged, bool).copy()
+    def reset(self, env_info: dict, seed: int | None = None) -> None:
+        super().reset(env_info, seed)
         self.seen = np.zeros_like(self.damaged)  # confirmed so far (known, or repaired since)
-        self.comp_section = feeder.topology.comp_section
 
     def act(self, observation: dict, agent: str) -> int:
-        if self.plan_h is None:
-            raise RuntimeError("the hindsight policy needs see_scenario(...) before acting (run it with run_episode)")
         obs = observation["observation"]
         mask = observation["action_mask"].astype(bool)
         L = self.L
@@ -75,23 +71,16 @@ class HindsightPolicy(SwitchGreedyPolicy):
         rep = L.block("repair")
         can_rep = mask[rep]
         travel = comp[:, _C.travel_10h] * TRAVEL_SCALE_H
-        known = comp[:, _C.known_damaged] > 0
-        self.seen |= known
-        left = comp[:, _C.work_left_12h] * SHIFT_SCALE_H
-        plan = self.plan_h
-        finite = np.isfinite(plan)
-        # the crew's planned repair: earliest plan time plus drive, a join only when nothing as early is free
-        joined = comp[:, _C.crews_on] > 0
-        key = np.where(finite, plan, 1e6) + travel
-        key = np.where(joined, key + self.join_factor * left, key)
+        self.seen |= comp[:, _C.known_damaged] > 0
+        pos = self.pos
+        planned = np.isfinite(pos)
+        taken = (comp[:, _C.crews_on] > 0) | (comp[:, _C.claimed_other] > 0)
+        key = np.where(planned, pos, 1e6) + self.travel_weight * travel + np.where(taken, self.join_slack, 0.0)
+        rows = can_rep & (comp[:, _C.needs_clearing] > 0) if kind == "tree" else can_rep
         best = None
-        if kind == "tree":
-            clear_rows = can_rep & (comp[:, _C.needs_clearing] > 0)
-            if clear_rows.any():
-                best = int(np.flatnonzero(clear_rows)[np.argmin(np.where(clear_rows, key, np.inf)[clear_rows])])
-        elif can_rep.any():
-            rows = np.flatnonzero(can_rep)
-            best = int(rows[np.argmin(key[rows])])
+        if rows.any():
+            idx = np.flatnonzero(rows)
+            best = int(idx[np.argmin(key[idx])])
         # switching and re-fusing first when they restore more per hour than that repair
         other = greedy.copy()
         other[rep] = -np.inf
@@ -102,18 +91,77 @@ class HindsightPolicy(SwitchGreedyPolicy):
             if best is not None else 0.0
         if np.isfinite(other[o]) and other[o] > 0 and other[o] >= rate_best:
             return o
-        # a hidden planned job that comes before anything this crew can start: patrol its section
+        # hidden damage earlier in the sequence than anything this crew can start: patrol its section
         if L.n_sections and kind != "tree":
-            hidden = self.damaged & ~self.seen & finite
+            hidden = self.damaged & ~self.seen & planned
             sec_rows = mask[L.block("patrol")]
             cand = [c for c in np.flatnonzero(hidden) if self.comp_section[c] >= 0 and sec_rows[self.comp_section[c]]]
             if cand:
-                p = obs["section"]
-                ptravel = p[:, _P.travel_10h] * TRAVEL_SCALE_H
-                c = min(cand, key=lambda c: (plan[c] + ptravel[self.comp_section[c]], c))
-                first = plan[c] + ptravel[self.comp_section[c]]
+                ptravel = obs["section"][:, _P.travel_10h] * TRAVEL_SCALE_H
+                c = min(cand, key=lambda c: (pos[c] + self.travel_weight * ptravel[self.comp_section[c]], c))
+                first = pos[c] + self.travel_weight * ptravel[self.comp_section[c]]
                 if kind == "assess" or best is None or first < key[best]:
                     return int(L.block("patrol").start + self.comp_section[c])
-        if best is not None and finite[best]:
+        if best is not None and planned[best]:
             return int(rep.start + best)
         return super().act(observation, agent)
+
+
+@register("hindsight")
+class HindsightPolicy:
+    """The hindsight incumbent (see the module docstring). After a run, ``result`` holds the bound
+    and ``chosen`` the name of the schedule it played."""
+
+    uses_hindsight = True
+
+    def __init__(self, integer: bool = False, time_limit_s: float = 60.0, join_slacks=(3.0, 10.0),
+                 heuristics: tuple[str, ...] = HEURISTICS):
+        self.integer = integer
+        self.time_limit_s = time_limit_s
+        self.join_slacks = tuple(join_slacks)
+        self.heuristics = tuple(heuristics)
+        self.policy = None
+        self.result = None
+        self.chosen = None
+        self.candidates: dict[str, float] = {}
+
+    def reset(self, env_info: dict, seed: int | None = None) -> None:
+        self.info = env_info
+        self.seed = seed
+        self.policy = None
+
+    def see_scenario(self, scenario, feeder, sim_config, env_config=None) -> None:
+        """The truth of this episode: solve the model, build the candidate schedules, play each on a
+        private env with this scenario and keep the best."""
+        from ..opt.hindsight import hindsight_bound, restoration_order
+
+        self.result = hindsight_bound(feeder, sim_config, scenario, integer=self.integer,
+                                      time_limit_s=self.time_limit_s)
+        order = restoration_order(feeder, sim_config, scenario)
+        topo = feeder.topology
+
+        def make(name):
+            if name.startswith("sequence"):
+                return PlanFollower(order, scenario.damaged, topo.comp_section, join_slack=float(name.split("=")[1]))
+            return make_policy(name)
+
+        names = [f"sequence/join_slack={js:g}" for js in self.join_slacks] + list(self.heuristics)
+        if env_config is None or len(names) == 1:
+            self.chosen = names[0]
+        else:
+            from ..envs.restore_env import env as make_env
+            from .episode import run_episode
+
+            private = make_env(config=env_config)
+            self.candidates = {}
+            for name in names:
+                m = run_episode(private, make(name), options={"scenario": scenario}, seed=self.seed)
+                self.candidates[name] = float(m["ens_mwh"])
+            self.chosen = min(names, key=lambda n: (self.candidates[n], names.index(n)))
+        self.policy = make(self.chosen)
+        self.policy.reset(self.info, self.seed)
+
+    def act(self, observation: dict, agent: str) -> int:
+        if self.policy is None:
+            raise RuntimeError("the hindsight policy needs see_scenario(...) after reset (run it with run_episode)")
+        return self.policy.act(observation, agent)
