@@ -27,7 +27,7 @@ from ..replay.recorder import RecordingEnv
 from ..workers import WorkerPool, set_torch_threads
 from .config import EvalConfig, scenario_list
 
-__all__ = ["evaluate", "PartialResults", "TIMING_COLUMNS", "KEY_COLUMNS", "METRIC_COLUMNS", "deterministic_columns"]
+__all__ = ["evaluate", "add_bound_rows", "BOUND_METHOD", "PartialResults", "TIMING_COLUMNS", "KEY_COLUMNS", "METRIC_COLUMNS", "deterministic_columns"]
 
 #: identifying columns of each row, in order
 KEY_COLUMNS = ("method", "feeder", "n_crews", "family", "seed", "scenario", "fingerprint")
@@ -68,6 +68,9 @@ def _run_task(env_cfg: EnvConfig, method: str, options: dict, index: int, seed: 
     row = {"method": method, "feeder": u.feeder.name, "n_crews": env_cfg.n_crews, "family": family,
            "seed": int(seed), "scenario": int(index), "fingerprint": u.scenario.fingerprint()}
     row.update(metrics)
+    if getattr(policy, "uses_hindsight", False) and getattr(policy, "result", None) is not None:
+        row["bound_mwh"] = float(policy.result.bound_mwh)
+        row["hindsight_schedule"] = str(policy.chosen)
     return row
 
 
@@ -201,7 +204,33 @@ def evaluate(cfg: EvalConfig, progress: bool = True, partial: str | Path | None 
     cols += [c for c in df.columns if c not in cols]
     df = df[cols].reset_index(drop=True)
     _check_same_scenarios(df)
-    return df
+    return add_bound_rows(df)
+
+
+#: the method name of the hindsight bound's rows
+BOUND_METHOD = "hindsight-bound"
+
+
+def add_bound_rows(df: pd.DataFrame) -> pd.DataFrame:
+    """With ``hindsight`` among the methods: a ``hindsight-bound`` row per scenario (its ENS is the
+    bound, the other metrics empty) after the hindsight rows, and ``gap_to_bound_mwh`` (ENS minus
+    the scenario's bound) on every row."""
+    if "bound_mwh" not in df.columns or not df["bound_mwh"].notna().any():
+        return df
+    hs = df[df["bound_mwh"].notna()]
+    bound = dict(zip(hs["scenario"], hs["bound_mwh"]))
+    rows = hs[list(KEY_COLUMNS)].copy()
+    rows["method"] = BOUND_METHOD
+    rows["ens_mwh"] = hs["bound_mwh"].to_numpy()
+    out = pd.concat([df, rows], ignore_index=True)
+    order = list(dict.fromkeys(df["method"]))
+    order.insert(order.index(hs["method"].iloc[0]) + 1, BOUND_METHOD)
+    rank = {m: k for k, m in enumerate(order)}
+    out = out.sort_values(["method", "scenario"], key=lambda col: col.map(rank) if col.name == "method" else col,
+                          kind="stable").reset_index(drop=True)
+    out["gap_to_bound_mwh"] = out["ens_mwh"] - out["scenario"].map(bound)
+    out = out.drop(columns=["bound_mwh"])
+    return out
 
 
 def _check_same_scenarios(df: pd.DataFrame) -> None:

@@ -22,8 +22,8 @@ __all__ = ["SUMMARY_METRICS", "summary_table", "formatted_summary", "per_family_
 
 #: (column, header) of the summary table, as in Table II of the paper (plus replans and violations)
 SUMMARY_METRICS: tuple[tuple[str, str], ...] = tuple(
-    (m, METRIC[m].header) for m in ("ens_mwh", "crit_t95_min", "travel_km", "runtime_ms_per_replan", "replans",
-                                    "violations"))
+    (m, METRIC[m].header) for m in ("ens_mwh", "gap_to_bound_mwh", "crit_t95_min", "travel_km",
+                                    "runtime_ms_per_replan", "replans", "violations"))
 
 #: columns that identify one scenario (rows of different methods pair on these)
 SCENARIO_KEYS = ("feeder", "n_crews", "family", "seed")
