@@ -30,7 +30,7 @@ at most one hour per crew that has arrived. A shift can only start later than no
 finishes a switching in overtime rests from then), and under the ``handover`` rule no rebuild or
 clearing is done in overtime, so the cumulative form holds for every policy. Under the paper's
 ``fit`` rule a crew finishes its job past its shift end: every crew then counts as on shift from
-its arrival (a weaker bound, still valid).
+its first shift start (a weaker bound, still valid).
 
 Every real schedule maps to a feasible point of this model with an objective no larger than its
 ENS: a load is served only when its bus is reached over closed devices through sections without
@@ -61,7 +61,7 @@ from ..sim.fleet import Fleet
 from ..sim.metrics import hourly_integral
 from ._highs import LinearModel, solve
 
-__all__ = ["HindsightResult", "hindsight_bound", "section_dominators", "duty_hours", "release_h", "road_windows_h", "bucket_edges_h",
+__all__ = ["HindsightResult", "hindsight_bound", "section_dominators", "duty_hours", "release_h", "arrival_by_crew_h", "road_windows_h", "bucket_edges_h",
            "restoration_order"]
 
 
@@ -112,21 +112,25 @@ def section_dominators(topo) -> list[np.ndarray]:
     return [np.array(sorted(d), np.int64) for d in dom]
 
 
-def duty_hours(cfg, fleet: Fleet, t: np.ndarray) -> np.ndarray:
-    """On-shift hours of each crew by each time in ``t`` under the nominal rotation, shape
-    ``(K, len(t))``. Under the ``fit`` rule every crew counts as on shift from its arrival."""
+def duty_hours(cfg, fleet: Fleet, t: np.ndarray, first_site_h: np.ndarray | None = None) -> np.ndarray:
+    """Working hours each crew can have by each time in ``t`` under the nominal rotation, shape
+    ``(K, len(t))``: its on-shift hours, less those of its first shift before ``first_site_h`` (the
+    earliest it can stand at any job). Under the ``fit`` rule every crew counts as on shift from
+    its first shift start (or first site) on."""
     t = np.asarray(t, float)
     out = np.zeros((fleet.K, len(t)))
     for k in range(fleet.K):
-        if cfg.job_rule == "fit":
-            out[k] = np.clip(t - fleet.arrival_h[k], 0.0, None)
-            continue
         s = float(fleet.first_shift_h[k])
+        site = s if first_site_h is None else max(s, float(first_site_h[k]))
+        if cfg.job_rule == "fit":
+            out[k] = np.clip(t - max(float(fleet.arrival_h[k]), site), 0.0, None)
+            continue
         period = cfg.shift_h + cfg.rest_h
         n = int(math.ceil(max(float(t.max(initial=0.0)) - s, 0.0) / period)) + 1
         for i in range(n):
             a = s + i * period
-            out[k] += np.clip(t - a, 0.0, cfg.shift_h)
+            lo = max(a, site) if i == 0 else a
+            out[k] += np.clip(t - lo, 0.0, max(a + cfg.shift_h - lo, 0.0))
     return out
 
 
@@ -191,15 +195,13 @@ def _earliest_arrival(roads, close: np.ndarray, reopen: np.ndarray, src: int, t0
     return arr
 
 
-def release_h(feeder, fleet: Fleet, scenario, crews: np.ndarray, horizon_h: float, config=None) -> np.ndarray:
-    """Per component: the earliest time one of ``crews`` can be on site: from its depot at its first
-    shift start, over the roads as they close and can open (:func:`road_windows_h`; all open when
-    ``config`` is None), each segment at the travel-time inflation of the moment it is entered
-    when the inflation only falls over the horizon (the scenario's schedule), else at its lowest."""
+def arrival_by_crew_h(feeder, fleet: Fleet, scenario, horizon_h: float, config=None) -> np.ndarray:
+    """Per crew and component, shape ``(K, n_components)``: the earliest time the crew can be on
+    site: from its depot (and the depot's off-road leg) at its first shift start, over the roads as
+    they close and can open (:func:`road_windows_h`; all open when ``config`` is None), each segment
+    at the travel-time inflation of the moment it is entered when the inflation only falls over the
+    horizon (the scenario's schedule), else at its lowest."""
     roads = feeder.roads
-    n = feeder.components.n
-    if not crews.any():
-        return np.full(n, np.inf)
     rho = scenario.rho
     rho_min = float(np.min(rho(np.array([0.0, min(rho.t_end_h, horizon_h), horizon_h]))))
     falling = float(rho(0.0)) >= float(rho(horizon_h)) and float(rho(0.0)) >= float(rho(min(rho.t_end_h, horizon_h)))
@@ -208,10 +210,13 @@ def release_h(feeder, fleet: Fleet, scenario, crews: np.ndarray, horizon_h: floa
         close, reopen = road_windows_h(feeder, fleet, scenario, config, h_per_km)
     else:
         close = reopen = np.full(roads.n_edges, np.inf)
-    out = np.full(n, np.inf)
+    out = np.full((fleet.K, feeder.components.n), np.inf)
     seen: dict[tuple, np.ndarray] = {}
-    for k in np.flatnonzero(crews):
+    for k in range(fleet.K):
         t0 = max(float(fleet.first_shift_h[k]), float(fleet.arrival_h[k]))
+        # the crew stands at its depot, off the road by the depot's leg
+        t0 += float(roads.depot_leg_km[int(fleet.depot[k])]) * float(h_per_km[k]) * (
+            float(rho(t0)) / rho_min if falling else 1.0)
         key = (int(fleet.depot[k]), t0, float(h_per_km[k]))
         if key not in seen:
             if falling:  # inflation rho(t) / rho_min on top of the rho_min speed
@@ -221,9 +226,15 @@ def release_h(feeder, fleet: Fleet, scenario, crews: np.ndarray, horizon_h: floa
                 seen[key] = _earliest_arrival(roads, close, reopen, int(roads.depot_node[key[0]]), t0, key[2])
         at = seen[key][roads.component_node]
         leg = roads.component_leg_km * h_per_km[k]
-        arrive = at + (rho(np.minimum(at, horizon_h)) / rho_min * leg if falling else leg)
-        out = np.minimum(out, arrive)
+        out[k] = at + (rho(np.minimum(at, horizon_h)) / rho_min * leg if falling else leg)
     return out
+
+
+def release_h(feeder, fleet: Fleet, scenario, crews: np.ndarray, horizon_h: float, config=None) -> np.ndarray:
+    """Per component: the earliest time one of ``crews`` can be on site (:func:`arrival_by_crew_h`)."""
+    if not np.any(crews):
+        return np.full(feeder.components.n, np.inf)
+    return arrival_by_crew_h(feeder, fleet, scenario, horizon_h, config)[np.asarray(crews, bool)].min(axis=0)
 
 
 class _Vars:
@@ -325,8 +336,10 @@ def hindsight_bound(feeder, config, scenario, fine_h: float = 1.0, integer: bool
     clear = np.asarray(scenario.needs_clearing, bool)[jobs] & bool(cfg.tree_work)
     clr_h = np.where(clear, np.nan_to_num(np.asarray(scenario.clear_h, float)[jobs], nan=0.0), 0.0)
     can_rep, can_clr = fleet.can_repair, fleet.can_clear
-    rel_rep = release_h(feeder, fleet, scenario, can_rep, H, cfg)[jobs]
-    rel_clr = release_h(feeder, fleet, scenario, can_clr, H, cfg)[jobs]
+    arrive = arrival_by_crew_h(feeder, fleet, scenario, H, cfg)[:, jobs]  # (K, nj)
+    inf = np.full(nj, np.inf)
+    rel_rep = arrive[can_rep].min(axis=0) if can_rep.any() else inf
+    rel_clr = arrive[can_clr].min(axis=0) if can_clr.any() else inf
     rho = 1.0 if cfg.max_crews_per_job < 2 else 1.0 / cfg.join_factor
 
     is_svc = topo.comp_is_service[jobs]
@@ -354,7 +367,14 @@ def hindsight_bound(feeder, config, scenario, fine_h: float = 1.0, integer: bool
     f = progress(rep_h, rel_rep, rho)
     g = progress(clr_h, rel_clr, 1.0)  # one crew clears a span
     # crew capacity: cumulative on-shift hours, and per bucket one hour per crew that has arrived
-    duty = duty_hours(cfg, fleet, t1)
+    # a crew works no job before it can stand at one (that of its skills)
+    first_site = np.full(fleet.K, np.inf)
+    for k in range(fleet.K):
+        need = (rep_h > 0) if can_rep[k] else np.zeros(nj, bool)
+        need = need | ((clr_h > 0) if can_clr[k] else False)
+        if need.any():
+            first_site[k] = arrive[k, need].min()
+    duty = duty_hours(cfg, fleet, t1, np.where(np.isfinite(first_site), first_site, 1e18))
     arrived = (fleet.arrival_h[:, None] < t1[None, :]).astype(float)
     for grp, use_f, use_g in ((can_rep, True, False), (can_clr, False, True), (can_rep | can_clr, True, True)):
         terms = ([(f[i], rep_h[i]) for i in f] if use_f else []) + ([(g[i], clr_h[i]) for i in g] if use_g else [])
