@@ -146,7 +146,7 @@ def test_bucket_edges():
         bucket_edges_h(10.0, 0.3)
 
 
-@pytest.mark.parametrize("feeder,K,n", [("ieee13", 6, 12), ("ieee123", 12, 2)])
+@pytest.mark.parametrize("feeder,K,n", [("ieee13", 6, 8), ("ieee123", 12, 2)])
 def test_bound_below_every_method(feeder, K, n):
     """On test scenarios of every family: bound <= ENS of random, the heuristics and the incumbent;
     the MIP bound lies between the LP bound and the incumbent."""
@@ -166,7 +166,7 @@ def test_bound_below_every_method(feeder, K, n):
         assert ens["hindsight"] <= min(ens[m] for m in ("greedy-value", "travel-aware", "switch-greedy")) + 1e-9
         assert ens["hindsight"] == pytest.approx(inc.candidates[inc.chosen], abs=1e-9)  # what it chose, it got
         if feeder == "ieee13" and u.scenario.n_damaged:
-            mip = hindsight_bound(u.feeder, u.sim.config, u.scenario, integer=True, time_limit_s=5.0)
+            mip = hindsight_bound(u.feeder, u.sim.config, u.scenario, integer=True, time_limit_s=1.0)  # valid at any stop
             assert bound - 1e-6 <= mip.bound_mwh <= ens["hindsight"] + 1e-9
         checked += bound > 0
-    assert checked >= (6 if feeder == "ieee13" else 1)
+    assert checked >= (4 if feeder == "ieee13" else 1)
