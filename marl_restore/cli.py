@@ -214,6 +214,30 @@ def _metrics_table(title: str, summary: dict) -> Table:
     return t
 
 
+def _preset(name: str) -> str:
+    from .sim.config import PRESETS
+
+    if name not in PRESETS:
+        fail(f"--preset {name!r}: choose one of {', '.join(PRESETS)}")
+    return name
+
+
+def _crews_and_fleet(crews: int, fleet: str, default_crews: int) -> tuple[int, tuple]:
+    """``--fleet`` sets the crews (``--crews`` left at its default, or equal to the fleet's total)."""
+    if not fleet:
+        return crews, ()
+    from .sim.config import parse_fleet
+
+    try:
+        f = parse_fleet(fleet)
+    except ValueError as exc:
+        fail(str(exc))
+    total = sum(c for _, c in f)
+    if crews not in (default_crews, total):
+        fail(f"--fleet {fleet!r} has {total} crews but --crews is {crews}: give one of them, or both equal")
+    return total, f
+
+
 @app.command()
 def simulate(
     feeder: str = typer.Option("ieee13", help="built-in feeder name, a feeder folder or an OpenDSS .dss file"),
@@ -225,6 +249,9 @@ def simulate(
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for --policy mappo (default: the shipped one)"),
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads for a learned policy"),
+    preset: str = typer.Option("v2", help="simulator rules: v2 | paper (12 h shifts, line crews, the 0.2 rules)"),
+    fleet: str = typer.Option("", help="crew types, e.g. line=4,tree=1,assess=1 (default: the preset's mix for --crews)"),
+    protection: Optional[str] = typer.Option(None, help="sectionalizing | published (default: the feeder's setting)"),
 ) -> None:
     """Run one episode with a policy, show progress and print the metrics."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn  # lazy: rich.progress: keeps --help fast
@@ -242,8 +269,11 @@ def simulate(
     if record is not None:
         _writable_file(record, "--record") if record.suffix == ".jsonl" else _writable_dir(record, "--record")
     fd = _feeder(feeder)
+    crews, fleet_t = _crews_and_fleet(crews, fleet, 3)
     try:
-        cfg = make_config(feeder, family=family, sim=SimConfig(n_crews=crews, horizon_h=horizon_h)).validate()
+        sim_cfg = SimConfig.preset(_preset(preset), n_crews=crews, horizon_h=horizon_h,
+                                   **({"fleet": fleet_t} if fleet_t else {}))
+        cfg = make_config(feeder, family=family, sim=sim_cfg, protection=protection).validate()
     except ValueError as exc:
         fail(str(exc))
     pol = make_policy(policy, **_policy_options(policy, checkpoint, fd.name))
@@ -322,8 +352,14 @@ def eval_cmd(
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads per worker (learned policies)"),
     resume: bool = typer.Option(False, help="skip the episodes an interrupted run with the same settings finished"),
     html: bool = typer.Option(False, "--html", help="with --record-dir: also write an HTML viewer beside each replay"),
+    preset: str = typer.Option("v2", help="simulator rules: v2 | paper (12 h shifts, line crews, the 0.2 rules)"),
+    fleet: str = typer.Option("", help="crew types, e.g. line=4,tree=1,assess=1 (default: the preset's mix for --crews)"),
+    protection: Optional[str] = typer.Option(None, help="sectionalizing | published (default: the feeder's setting)"),
 ) -> None:
-    """Run every method on exactly the same scenarios and report Table II-style statistics."""
+    """Run every method on exactly the same scenarios and report Table II-style statistics.
+
+    Add ``hindsight`` to --methods for the hindsight incumbent and bound (a hindsight-bound row and
+    a gap-to-bound column)."""
     from .eval import EvalConfig, evaluate, save_results
     from .eval.report import format_frame, format_table
     from .eval.stats import format_paired, iqm_table, paired_comparison, per_family_table, summary_table
@@ -339,9 +375,11 @@ def eval_cmd(
     options = {m: o for m in names if (o := _policy_options(m, checkpoint if m == "mappo" else None, fd.name))}
     if checkpoint is not None and "mappo" not in names:
         fail("--checkpoint is for the mappo method, which is not in --methods")
+    crews, fleet_t = _crews_and_fleet(crews, fleet, 6)
     cfg = EvalConfig(feeder=feeder, n_crews=crews, methods=names, family=family, n_scenarios=scenarios, split=split,
                      workers=workers, horizon_h=horizon_h, record_dir=str(record_dir) if record_dir else None,
-                     policy_options=options, torch_threads=torch_threads)
+                     policy_options=options, torch_threads=torch_threads, preset=_preset(preset), fleet=fleet_t,
+                     protection=protection)
     try:
         cfg.validate()
     except ValueError as exc:

@@ -11,7 +11,7 @@ from ..envs.config import EnvConfig
 from ..grid.loader import builtin_feeders
 from ..hazards.families import SPLITS, check_family, check_split, mixed_family, split_seeds
 from ..policies import available_policies
-from ..sim.config import MAX_CREWS, SimConfig
+from ..sim.config import MAX_CREWS, PRESETS, SimConfig
 
 __all__ = ["EvalConfig", "scenario_list", "MAX_SCENARIOS"]
 
@@ -40,6 +40,11 @@ class EvalConfig:
         record_dir: when set, one replay file per episode is written there.
         policy_options: per-method constructor arguments, e.g. ``{"mappo": {"checkpoint": "best.pt"}}``.
         torch_threads: torch intra-op threads per worker (learned policies; small graphs want 1).
+        preset: the simulator's rules, ``"v2"`` (default) or ``"paper"`` (:meth:`SimConfig.preset`).
+        fleet: crew types and counts, e.g. ``(("line", 4), ("tree", 1), ("assess", 1))`` (their sum is
+            ``n_crews``); empty: the preset's mix for ``n_crews``.
+        protection: the feeder's devices, ``"sectionalizing"`` or ``"published"``; None: the
+            feeder's own setting.
     """
 
     feeder: str = EnvConfig.feeder
@@ -54,6 +59,9 @@ class EvalConfig:
     record_dir: str | None = None
     policy_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     torch_threads: int = 1
+    preset: str = "v2"
+    fleet: tuple[tuple[str, int], ...] = ()
+    protection: str | None = None
 
     def __post_init__(self):
         if isinstance(self.methods, str):
@@ -107,13 +115,17 @@ class EvalConfig:
                                  f"({', '.join(self.methods)})")
             if not isinstance(opts, Mapping) or not all(isinstance(k, str) for k in opts):
                 raise ValueError(f"EvalConfig.policy_options[{m!r}] = {opts!r}: must map argument name -> value")
+        if self.preset not in PRESETS:
+            raise ValueError(f"EvalConfig.preset = {self.preset!r}: choose one of {', '.join(PRESETS)}")
         self.env_config().validate()
         return self
 
     def env_config(self) -> EnvConfig:
         """The environment every method runs in."""
-        return EnvConfig(feeder=self.feeder, family=self.family, split=self.split,
-                         sim=replace(SimConfig(), n_crews=self.n_crews, horizon_h=float(self.horizon_h)))
+        sim = SimConfig.preset(self.preset, n_crews=self.n_crews, horizon_h=float(self.horizon_h),
+                               **({"fleet": tuple(tuple(x) for x in self.fleet)} if self.fleet else {}))
+        return EnvConfig(feeder=self.feeder, family=self.family, split=self.split, sim=sim,
+                         protection=self.protection)
 
     def options_for(self, method: str) -> dict:
         """Constructor arguments of ``method`` (from :attr:`policy_options`)."""

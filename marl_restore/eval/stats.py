@@ -16,14 +16,15 @@ from scipy import stats as _st
 
 from ..policies.episode import METRIC
 
-__all__ = ["SUMMARY_METRICS", "summary_table", "formatted_summary", "per_family_table", "per_feeder_table",
+__all__ = ["SUMMARY_METRICS", "GAP_METRIC", "summary_table", "formatted_summary", "per_family_table", "per_feeder_table",
            "paired_comparison", "paired_differences", "format_paired", "TIE_ATOL", "TIE_RTOL", "iqm", "iqm_bootstrap_ci", "iqm_table", "fmt_num",
            "SCENARIO_KEYS"]
 
 #: (column, header) of the summary table, as in Table II of the paper (plus replans and violations)
-SUMMARY_METRICS: tuple[tuple[str, str], ...] = tuple(
-    (m, METRIC[m].header) for m in ("ens_mwh", "gap_to_bound_mwh", "crit_t95_min", "travel_km",
-                                    "runtime_ms_per_replan", "replans", "violations"))
+#: the column :func:`marl_restore.eval.evaluate` adds when ``hindsight`` runs: ENS minus the scenario's bound
+GAP_METRIC = ("gap_to_bound_mwh", "Gap to bound (MWh)")
+SUMMARY_METRICS: tuple[tuple[str, str], ...] = ((METRIC["ens_mwh"].name, METRIC["ens_mwh"].header), GAP_METRIC) + tuple(
+    (m, METRIC[m].header) for m in ("crit_t95_min", "travel_km", "runtime_ms_per_replan", "replans", "violations"))
 
 #: columns that identify one scenario (rows of different methods pair on these)
 SCENARIO_KEYS = ("feeder", "n_crews", "family", "seed")

@@ -68,7 +68,7 @@ class Solution:
 
 def solve(model: LinearModel, time_limit_s: float = 60.0, threads: int = 1, mip_rel_gap: float = 1e-4) -> Solution:
     """Solve ``model`` with HiGHS (deterministic: one thread, fixed seed)."""
-    import highspy
+    import highspy  # lazy: a native solver library, loaded only when a model is solved
 
     with _stdout_silenced():
         h = highspy.Highs()

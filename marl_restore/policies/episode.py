@@ -30,8 +30,7 @@ class Metric(NamedTuple):
         return f"{self.label} ({self.unit})" if self.unit else self.label
 
 
-#: every metric of :func:`run_episode`, in report order (the one table of names, labels and units);
-#: ``gap_to_bound_mwh`` is filled by :func:`marl_restore.eval.evaluate` when ``hindsight`` runs
+#: every metric of :func:`run_episode`, in report order (the one table of names, labels and units)
 METRICS: tuple[Metric, ...] = (
     Metric("ens_mwh", "ENS", "MWh", "{:.2f}"),
     Metric("crit_t95_min", "Crit. t95", "min", "{:.0f}"),
@@ -49,7 +48,6 @@ METRICS: tuple[Metric, ...] = (
     Metric("clearings", "Tree clearings", "", "{}"),
     Metric("repairs", "Repairs", "", "{}"),
     Metric("hours", "Episode length", "h", "{:.1f}"),
-    Metric("gap_to_bound_mwh", "Gap to bound", "MWh", "{:.2f}"),  # eval: ENS minus the scenario's hindsight bound
     Metric("runtime_ms_per_decision", "Runtime/decision", "ms", "{:.3f}"),
     Metric("runtime_ms_per_replan", "Runtime/replan", "ms", "{:.3f}"),
     Metric("terminated", "All restored", "", "{}"),

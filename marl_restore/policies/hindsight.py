@@ -30,7 +30,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..envs.observation import COLUMNS, TRAVEL_SCALE_H
+from ..envs.restore_env import env as make_env
+from ..opt.hindsight import hindsight_bound, restoration_order
 from ..sim.fleet import TYPE_NAMES
+from .episode import run_episode
 from .heuristics import SwitchGreedyPolicy, value_rate
 from .protocol import make_policy, register
 
@@ -133,8 +136,6 @@ class HindsightPolicy:
     def see_scenario(self, scenario, feeder, sim_config, env_config=None) -> None:
         """The truth of this episode: solve the model, build the candidate schedules, play each on a
         private env with this scenario and keep the best."""
-        from ..opt.hindsight import hindsight_bound, restoration_order
-
         self.result = hindsight_bound(feeder, sim_config, scenario, integer=self.integer,
                                       time_limit_s=self.time_limit_s)
         order = restoration_order(feeder, sim_config, scenario)
@@ -149,9 +150,6 @@ class HindsightPolicy:
         if env_config is None or len(names) == 1:
             self.chosen = names[0]
         else:
-            from ..envs.restore_env import env as make_env
-            from .episode import run_episode
-
             private = make_env(config=env_config)
             self.candidates = {}
             for name in names:
