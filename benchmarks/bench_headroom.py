@@ -1,73 +1,88 @@
-"""How much ENS can dispatch save at all? A relaxation bound per feeder.
+"""How much do dispatch decisions matter? Heuristics, the hindsight incumbent and the hindsight bound.
 
-Runs a heuristic on the mixed test scenarios under the real rules (K crews at 40 km/h) and under
-relaxed resources: ``--relax-crews`` times as many crews, driving at ``--relax-speed`` km/h (travel
-nearly free). With more crews than known faults and no travel, every confirmed fault is started as
-soon as the shift rule allows, so the relaxed ENS approximates a lower bound on what *any*
-dispatch policy with the real crews can reach under the same discovery process, shift rule and
-repair times. The gap between the real heuristic and the relaxed run is the headroom left to a
-learned dispatcher (switching is included when the method switches).
+On the mixed test scenarios of each feeder (ieee13 K=6, ieee123 K=12, the default fleet mix and
+rules) it runs ``random``, ``greedy-value``, ``travel-aware``, ``switch-greedy`` and the hindsight
+incumbent, and takes the hindsight bound (:mod:`marl_restore.opt.hindsight`) of every scenario;
+it prints median and total ENS and the median critical-load t95 per method, and the two gaps the
+operations-v2 issue asks for:
 
-    python benchmarks/bench_headroom.py --feeder ieee13 --crews 6 --scenarios 100
+* ``greedy-value`` against ``random`` on median ENS (target: at least 20 % below);
+* the incumbent against the best heuristic on total ENS (target: at least 20 % below).
+
+A box plot of the ENS per method goes to ``--plot``.
+
+    python benchmarks/bench_headroom.py --scenarios 100            # both feeders (about an hour)
+    python benchmarks/bench_headroom.py --feeders ieee13 --scenarios 20
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
-from rich.progress import track
+import pandas as pd
 
-from marl_restore.envs.config import EnvConfig
-from marl_restore.envs.restore_env import env as make_env
-from marl_restore.policies import make_policy, run_episode
-from marl_restore.eval import EvalConfig, scenario_list
+from marl_restore.eval import EvalConfig, evaluate
+from marl_restore.eval.report import box_plots
+from marl_restore.eval.runner import BOUND_METHOD
+from marl_restore.workers import set_torch_threads
+
+METHODS = ("random", "greedy-value", "travel-aware", "switch-greedy", "hindsight")
+HEURISTICS = ("greedy-value", "travel-aware", "switch-greedy")
+CREWS = {"ieee13": 6, "ieee123": 12}
 
 
-def run(feeder: str, K: int, speed: float, methods: tuple[str, ...], scenarios: list) -> dict[str, np.ndarray]:
-    base = EnvConfig()
-    cfg = EnvConfig(feeder=feeder, family="mixed", split="test",
-                    sim=replace(base.sim, n_crews=K, crew_speed_kmph=speed))
-    e = make_env(config=cfg)
+def run(feeder: str, K: int, n: int, workers: int) -> pd.DataFrame:
+    cfg = EvalConfig(feeder=feeder, n_crews=K, methods=METHODS, family="mixed", n_scenarios=n, split="test",
+                     workers=workers)
+    return evaluate(cfg, progress=True)
+
+
+def report(feeder: str, K: int, df: pd.DataFrame) -> dict:
+    n = int((df["method"] == "random").sum())
+    print(f"\n{feeder}, K={K}, default fleet, {n} mixed test scenarios")
+    print(f"{'method':16s} {'median ENS':>11s} {'total ENS':>10s} {'median crit t95':>16s} {'median gap':>11s}")
     out = {}
-    for m in methods:
-        ens = []
-        for seed, fam in track(scenarios, description=f"{m:14s} K={K:3d} {speed:5.0f} km/h"):
-            r = run_episode(e, make_policy(m), options={"scenario_seed": seed, "family": fam}, seed=seed)
-            ens.append(r["ens_mwh"])
-        out[m] = np.asarray(ens)
+    for m in list(METHODS) + [BOUND_METHOD]:
+        g = df[df["method"] == m]
+        ens = g["ens_mwh"].to_numpy(float)
+        t95 = pd.to_numeric(g["crit_t95_min"], errors="coerce").to_numpy(float)
+        gap = g["gap_to_bound_mwh"].to_numpy(float)
+        out[m] = {"median": float(np.median(ens)), "total": float(ens.sum()),
+                  "t95": float(np.nanmedian(t95)) if np.isfinite(t95).any() else float("nan")}
+        print(f"{m:16s} {out[m]['median']:11.1f} {out[m]['total']:10.0f} {out[m]['t95']:16.0f} "
+              f"{np.median(gap):11.1f}")
+    best = min(HEURISTICS, key=lambda m: out[m]["total"])
+    g_vs_r = 100 * (1 - out["greedy-value"]["median"] / max(out["random"]["median"], 1e-9))
+    i_vs_h = 100 * (1 - out["hindsight"]["total"] / max(out[best]["total"], 1e-9))
+    b_vs_h = 100 * (1 - out[BOUND_METHOD]["total"] / max(out[best]["total"], 1e-9))
+    print(f"greedy-value vs random, median ENS: {g_vs_r:.1f} % below (target >= 20 %)")
+    print(f"hindsight incumbent vs best heuristic ({best}), total ENS: {i_vs_h:.1f} % below (target >= 20 %)")
+    print(f"hindsight bound vs best heuristic, total ENS: {b_vs_h:.1f} % below")
+    chosen = df.loc[df["method"] == "hindsight", "hindsight_schedule"].value_counts()
+    print("incumbent schedule chosen: " + ", ".join(f"{k} {v}" for k, v in chosen.items()))
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--feeder", default="ieee13")
-    ap.add_argument("--crews", type=int, default=6)
+    ap.add_argument("--feeders", default="ieee13,ieee123")
     ap.add_argument("--scenarios", type=int, default=100)
-    ap.add_argument("--methods", default="greedy-value,switch-greedy")
-    ap.add_argument("--relax-crews", type=int, default=4, help="crew multiplier of the relaxed run")
-    ap.add_argument("--relax-speed", type=float, default=2000.0, help="crew speed of the relaxed run (km/h)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=Path("runs/headroom"), help="results.csv and box plots per feeder")
     args = ap.parse_args()
-    methods = tuple(args.methods.split(","))
-    sc = scenario_list(EvalConfig(feeder=args.feeder, n_crews=args.crews, n_scenarios=args.scenarios))
-    t0 = time.perf_counter()
-    real = run(args.feeder, args.crews, 40.0, methods, sc)
-    relax = run(args.feeder, args.crews * args.relax_crews, args.relax_speed, methods, sc)
-    print(f"\n{args.feeder}: {args.scenarios} mixed test scenarios, ENS median [IQR] MWh "
-          f"({time.perf_counter() - t0:.0f} s)")
-    print(f"{'method':14s} {'K=' + str(args.crews) + ', 40 km/h':>26s} "
-          f"{'K=' + str(args.crews * args.relax_crews) + f', {args.relax_speed:.0f} km/h':>26s}  headroom of median")
-    for m in methods:
-        a, b = real[m], relax[m]
-        fmt = lambda x: f"{np.median(x):7.1f} [{np.percentile(x, 25):6.1f}-{np.percentile(x, 75):6.1f}]"  # noqa: E731
-        print(f"{m:14s} {fmt(a):>26s} {fmt(b):>26s}  {100 * (1 - np.median(b) / max(np.median(a), 1e-9)):5.1f} %")
-    best = min(methods, key=lambda m: np.median(relax[m]))
-    ref = real["greedy-value"] if "greedy-value" in real else real[methods[0]]
-    print(f"lowest relaxed median ({best}) is {100 * (1 - np.median(relax[best]) / np.median(ref)):.1f} % below "
-          f"the real-resource greedy-value median; paired mean reduction "
-          f"{100 * (1 - relax[best].sum() / ref.sum()):.1f} % of total ENS")
+    set_torch_threads(1)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for feeder in args.feeders.split(","):
+        K = CREWS.get(feeder, 6)
+        t0 = time.perf_counter()
+        df = run(feeder, K, args.scenarios, args.workers)
+        df.to_csv(args.out / f"{feeder}_K{K}.csv", index=False)
+        report(feeder, K, df)
+        box_plots(df, args.out / f"{feeder}_K{K}.png", title=f"{feeder}, K={K}: heuristics, incumbent, bound")
+        print(f"({time.perf_counter() - t0:.0f} s; {args.out / f'{feeder}_K{K}.csv'})")
 
 
 if __name__ == "__main__":
