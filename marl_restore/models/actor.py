@@ -6,6 +6,7 @@ import torch
 from torch import Tensor, nn
 from torch.distributions import Categorical
 
+from . import rows
 from .graph import PAIR_COLUMNS, SWITCH_DIM
 
 __all__ = ["CrewActor", "PairScorer", "assemble_actions", "masked_logits", "masked_distribution", "select_actions"]
@@ -39,6 +40,13 @@ class PairScorer(nn.Module):
         z = self.lin_ctx(ctx)[batch] + self.lin_emb(emb) + self.lin_pair(pair)
         z = torch.relu(self.lin2(torch.relu(z)))
         return self.out(z).squeeze(-1)
+
+    def forward_stack(self, ctx: Tensor, emb: Tensor, pair: Tensor) -> Tensor:
+        """Stacked form: ``ctx`` (B, ctx_dim), ``emb`` (N, B, emb_dim), ``pair`` (N, B, pair_dim) -> (N, B)."""
+        z = (rows.linear(ctx, self.lin_ctx.weight, self.lin_ctx.bias)[None] + rows.linear(emb, self.lin_emb.weight)
+             + rows.linear(pair, self.lin_pair.weight))
+        z = torch.relu(rows.linear(torch.relu(z), self.lin2.weight, self.lin2.bias))
+        return rows.linear(z, self.out.weight, self.out.bias).squeeze(-1)
 
     def __repr__(self) -> str:
         return (f"{self.__class__.__name__}(ctx={self.ctx_dim}, emb={self.emb_dim}, pair={self.pair_dim}, "
@@ -84,6 +92,17 @@ class CrewActor(nn.Module):
         comp_logits = self.comp(ctx, comp_emb, comp_x.index_select(1, self.pair_cols), comp_batch)
         sw_logits = self.switch(ctx, sw_emb, sw_x, sw_batch) if sw_emb.shape[0] else comp_emb.new_zeros(0)
         return comp_logits, sw_logits, self.special(ctx)
+
+    def forward_stack(self, ctx: Tensor, comp_emb: Tensor, comp_x: Tensor, sw_emb: Tensor, sw_x: Tensor) -> Tensor:
+        """Stacked form (one feeder): ``ctx`` (B, H + G), ``comp_emb`` (N_c, B, H), ``comp_x``
+        (N_c, B, NODE_DIMS["component"]), ``sw_emb`` (S, B, H), ``sw_x`` (S, B, SWITCH_DIM) ->
+        logits (B, N_c + S + 2) in the env's action layout ``[components..., switches..., HOLD, RETURN]``."""
+        comp = self.comp.forward_stack(ctx, comp_emb, comp_x.index_select(-1, self.pair_cols))
+        parts = [comp.T]
+        if sw_emb.shape[0]:
+            parts.append(self.switch.forward_stack(ctx, sw_emb, sw_x).T)
+        parts.append(rows.mlp(self.special, ctx))
+        return torch.cat(parts, 1)
 
     def __repr__(self) -> str:
         return f"{self.__class__.__name__}(hidden={self.hidden}, ctx_dim={self.ctx_dim})"

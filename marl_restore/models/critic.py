@@ -6,6 +6,7 @@ import torch
 from torch import Tensor, nn
 from torch_geometric.nn import global_mean_pool
 
+from . import rows
 from .graph import GLOBAL_DIM
 
 __all__ = ["CentralCritic"]
@@ -42,6 +43,19 @@ class CentralCritic(nn.Module):
         B = global_x.shape[0]
         pooled = [global_mean_pool(emb[t], batch[t], size=B) for t in POOLED_TYPES]
         return self.mlp(torch.cat(pooled + [global_x, crew_self, h], -1)).squeeze(-1)
+
+    def forward_stack(self, emb: dict[str, Tensor], global_x: Tensor, crew_self: Tensor, h: Tensor) -> Tensor:
+        """Stacked form: ``emb`` {t: (N_t, B, H)} -> (B,)."""
+        return self.head(self.pool_stack(emb), global_x, crew_self, h)
+
+    @staticmethod
+    def pool_stack(emb: dict[str, Tensor]) -> Tensor:
+        """The mean embedding of each pooled node type, (B, len(POOLED_TYPES) * H)."""
+        return torch.cat([emb[t].mean(0) for t in POOLED_TYPES], -1)
+
+    def head(self, pooled: Tensor, global_x: Tensor, crew_self: Tensor, h: Tensor) -> Tensor:
+        """The MLP on ``[pooled, global_x, crew_self, h]`` (row-stable) -> (B,)."""
+        return rows.mlp(self.mlp, torch.cat([pooled, global_x, crew_self, h], -1)).squeeze(-1)
 
     def __repr__(self) -> str:
         return f"{self.__class__.__name__}(hidden={self.hidden}, gru_hidden={self.gru_hidden})"

@@ -1,4 +1,5 @@
-"""Shared heterogeneous GNN encoder over the decision graph."""
+"""Shared heterogeneous GNN encoder over the decision graph (a :class:`HeteroData` / :class:`Batch`,
+or a fixed-topology :class:`~.graph.GraphStack`)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ import torch
 from torch import Tensor, nn
 from torch_geometric.nn import GATv2Conv, GINEConv, HeteroConv, SAGEConv
 
-from .graph import EDGE_ATTR_DIM, EDGE_ATTR_TYPES, MESSAGE_EDGE_TYPES, NODE_DIMS
+from . import rows
+from .graph import CREW_EDGES, EDGE_ATTR_DIM, EDGE_ATTR_TYPES, MESSAGE_EDGE_TYPES, NODE_DIMS, GraphStack
 
 __all__ = ["HeteroEncoder"]
 
@@ -26,6 +28,11 @@ class HeteroEncoder(nn.Module):
     (``add_self_loops=False``, ``edge_dim=3`` on road segments) on every edge type.
 
     Nothing depends on the node counts: one set of weights runs on any feeder and crew count.
+
+    :meth:`forward_stack` computes the same embeddings for a :class:`~.graph.GraphStack` with the
+    same parameters: SAGE means and GINE sums as sparse-dense products over the whole batch (the
+    SAGE linear maps into one node type fused into one GEMM), any other convolution through PyG on
+    the node-major flattened batch with the topology's cached edge index.
 
     Args:
         hidden: embedding size H.
@@ -90,5 +97,100 @@ class HeteroEncoder(nn.Module):
             h = {t: norms[t](h[t] + torch.relu(out[t])) if t in out else h[t] for t in self.node_types}
         return h
 
+    def forward_stack(self, s: GraphStack) -> dict[str, Tensor]:
+        """Node embeddings {t: (N_t, B, H)} of a :class:`~.graph.GraphStack` (same math as :meth:`forward`).
+
+        Per destination type, the SAGE convolutions into it are one GEMM: ``[mean_1(x), ..., x_dst]
+        @ [W_1; ...; W_root] + sum of biases`` equals HeteroConv's sum of ``lin_l(mean) + lin_r(x_dst)``.
+        """
+        h = {t: torch.relu(rows.linear(s.x[t], self.inp[t].weight, self.inp[t].bias)) for t in self.node_types}
+        for hc, norms in zip(self.convs, self.norms):
+            into: dict[str, list] = {}
+            for et, conv in hc.convs.items():
+                into.setdefault(et[2], []).append((tuple(et), conv))
+            out = {t: _into_stack(t, convs, h, s) for t, convs in into.items()}
+            h = {t: norms[t](h[t] + torch.relu(out[t])) if t in out else h[t] for t in self.node_types}
+        return h
+
     def __repr__(self) -> str:
         return f"{self.__class__.__name__}(hidden={self.hidden}, layers={self.layers}, conv={self.conv!r})"
+
+
+# ---------------------------------------------------------------------------------------------- stacked convs
+def _spmm(op: Tensor, x: Tensor) -> Tensor:
+    """(N_dst, N_src) sparse @ (N_src, B, H) -> (N_dst, B, H)."""
+    return torch.sparse.mm(op, x.reshape(x.shape[0], -1)).reshape(op.shape[0], *x.shape[1:])
+
+
+def _mean(et, x: Tensor, s: GraphStack) -> Tensor:
+    """Mean over in-neighbours along ``et`` of source features ``x`` (N_src, B, F) -> (N_dst, B, F)."""
+    if et == CREW_EDGES[0]:  # crew -> its road node: mean over the crews at each road node
+        rows_ = s.crew_road_rows()
+        n = s.topology.n_nodes["road"] * s.num_graphs
+        total = x.new_zeros(n, x.shape[-1]).index_add(0, rows_, x.reshape(-1, x.shape[-1]))
+        count = torch.bincount(rows_, minlength=n).clamp(min=1).to(x.dtype)
+        return (total / count[:, None]).reshape(-1, s.num_graphs, x.shape[-1])
+    if et == CREW_EDGES[1]:  # road node -> each crew on it: exactly one neighbour
+        return x.reshape(-1, x.shape[-1])[s.crew_road_rows()].reshape(s.n_crews, s.num_graphs, x.shape[-1])
+    return _spmm(s.topology.mean_matrix(et, x.device), x)
+
+
+def _plain_sage(conv: nn.Module) -> bool:
+    return (isinstance(conv, SAGEConv) and not conv.project and not conv.normalize and str(conv.aggr) == "mean"
+            and conv.lin_l.bias is not None and (not conv.root_weight or conv.lin_r.bias is None))
+
+
+def _into_stack(dst: str, convs: list, h: dict, s: GraphStack) -> Tensor:
+    """The sum over the edge types into ``dst`` of their convolutions' outputs (N_dst, B, H)."""
+    feats, weights, bias, parts = [], [], None, []
+    for et, conv in convs:
+        if _plain_sage(conv):
+            feats.append(_mean(et, h[et[0]], s))
+            weights.append(conv.lin_l.weight)
+            bias = conv.lin_l.bias if bias is None else bias + conv.lin_l.bias
+            if conv.root_weight:
+                feats.append(h[dst])
+                weights.append(conv.lin_r.weight)
+        elif isinstance(conv, GINEConv):
+            parts.append(_gine_stack(conv, et, h, s))
+        else:
+            parts.append(_generic_stack(conv, et, h, s))
+    if feats:
+        parts.insert(0, rows.linear(torch.cat(feats, -1) if len(feats) > 1 else feats[0],
+                                    torch.cat(weights, 1) if len(weights) > 1 else weights[0], bias))
+    out = parts[0]
+    for p in parts[1:]:
+        out = out + p
+    return out
+
+
+def _gine_stack(conv: GINEConv, et, h: dict, s: GraphStack) -> Tensor:
+    if et not in EDGE_ATTR_TYPES or conv.lin is None or et in CREW_EDGES:
+        return _generic_stack(conv, et, h, s)
+    x_src, x_dst = h[et[0]], h[et[2]]
+    half = rows.linear(s.segment_attr, conv.lin.weight, conv.lin.bias)  # (n_segments, B, H); both directions share it
+    src = s.topology.edges[et][0]
+    msg = torch.relu(x_src[src] + torch.cat([half, half], 0))
+    out = _spmm(s.topology.sum_matrix(et, msg.device), msg)
+    out = out + (1 + conv.eps) * x_dst
+    return rows.mlp(conv.nn, out)
+
+
+def _flat_crew_edges(et, s: GraphStack) -> Tensor:
+    B = s.num_graphs
+    crew_rows = torch.arange(s.n_crews * B, device=s.crew_node.device)
+    road_rows = s.crew_road_rows()
+    return torch.stack([crew_rows, road_rows] if et == CREW_EDGES[0] else [road_rows, crew_rows])
+
+
+def _generic_stack(conv: nn.Module, et, h: dict, s: GraphStack) -> Tensor:
+    """Any PyG convolution on the node-major flattened batch (node n of graph b is row n * B + b)."""
+    x_src, x_dst = h[et[0]], h[et[2]]
+    B = s.num_graphs
+    ei = _flat_crew_edges(et, s) if et in CREW_EDGES else s.topology.flat_edge_index(et, B, x_src.device)
+    args = [(x_src.reshape(-1, x_src.shape[-1]), x_dst.reshape(-1, x_dst.shape[-1])), ei]
+    if et in EDGE_ATTR_TYPES:
+        ea = torch.cat([s.segment_attr, s.segment_attr], 0)
+        args.append(ea.reshape(-1, ea.shape[-1]))
+    return conv(*args).reshape(x_dst.shape[0], B, -1)
+

@@ -1,4 +1,5 @@
-"""From one crew's observation to a heterogeneous decision graph (:class:`HeteroData`).
+"""From crews' observations to model input: one :class:`HeteroData` decision graph, or a
+fixed-topology :class:`GraphStack` of many decisions on one feeder.
 
 Node types (``x`` feature sizes in :data:`NODE_DIMS`):
 
@@ -19,9 +20,22 @@ Edge types (all ``edge_index`` (2, E) int64): the static ones of ``graph_edges()
 Graph level: ``global_x`` (1, 11) and ``action_mask`` (n_actions,) bool, in the env's layout
 ``[components..., switches..., HOLD, RETURN]``. :meth:`torch_geometric.data.Batch.from_data_list`
 concatenates both along dim 0 (``global_x`` -> (B, 11), ``action_mask`` -> (sum n_actions,)).
+
+The fixed-topology batch (:meth:`GraphBuilder.stack`): the decisions of one feeder share their
+structure (only node features, road-segment attributes and the crew-at-road edges change), so
+a :class:`GraphStack` keeps the static edges once per feeder (:class:`Topology`, with the
+sparse mean / sum operators of each edge type built on first use) and stacks the features
+node-major, ``x[t]`` (N_t, B, NODE_DIMS[t]). Message passing over a static edge type is then one
+sparse-dense product for the whole batch, and nothing per decision is built or collated but the
+stacked arrays. Both formats hold the same numbers and give the same network outputs (to float
+tolerance; ``tests/models/test_stack.py``).
 """
 
 from __future__ import annotations
+
+import hashlib
+import warnings
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -30,8 +44,9 @@ from torch_geometric.data import Batch, HeteroData
 
 from ..envs.observation import COLUMNS, FEATURES
 
-__all__ = ["GraphBuilder", "NODE_DIMS", "MESSAGE_EDGE_TYPES", "EDGE_ATTR_TYPES", "PAIR_COLUMNS", "SWITCH_DIM",
-           "GLOBAL_DIM", "EDGE_ATTR_DIM", "node_batch", "node_counts", "collate"]
+__all__ = ["GraphBuilder", "GraphStack", "Topology", "NODE_DIMS", "MESSAGE_EDGE_TYPES", "EDGE_ATTR_TYPES", "CREW_EDGES",
+           "PAIR_COLUMNS", "SWITCH_DIM", "GLOBAL_DIM", "EDGE_ATTR_DIM", "OBS_BLOCKS", "node_batch", "node_counts", "collate",
+           "stack_observations", "builder_for"]
 
 N_COMP_FEAT = len(FEATURES["component"])
 SWITCH_DIM = len(FEATURES["switch"])
@@ -60,6 +75,10 @@ MESSAGE_EDGE_TYPES = (
 #: edge types carrying ``edge_attr`` (EDGE_ATTR_DIM columns)
 EDGE_ATTR_TYPES = (("road", "segment", "road"),)
 SWITCH_EDGE = ("switch", "is", "component")
+#: the dynamic edge types (crew k -- the road node ``crew_node[k]``); every other message edge type is static
+CREW_EDGES = (("crew", "at", "road"), ("road", "rev_at", "crew"))
+#: the observation blocks a decision graph is built from (``stack_observations`` stacks these)
+OBS_BLOCKS = tuple(FEATURES) + ("crew_node",)
 
 
 def node_batch(store) -> Tensor:
@@ -81,6 +100,150 @@ def node_counts(store, n_graphs: int) -> Tensor:
 def collate(graphs: list[HeteroData]) -> Batch:
     """Batch decision graphs (any mix of feeders and crew counts)."""
     return Batch.from_data_list(graphs)
+
+
+def stack_observations(observations: list[dict]) -> dict[str, np.ndarray]:
+    """The blocks of B observations stacked batch-first: ``{block: (B, ...)}`` for every block of
+    :data:`OBS_BLOCKS`, plus ``action_mask`` (B, n_actions) int8. Accepts the env's
+    ``{"observation", "action_mask"}`` dicts."""
+    inner = [o["observation"] for o in observations]
+    out = {b: np.stack([o[b] for o in inner]) for b in OBS_BLOCKS}
+    out["action_mask"] = np.stack([np.asarray(o["action_mask"], np.int8) for o in observations])
+    return out
+
+
+class Topology:
+    """The static structure of one feeder's decision graphs, shared by all its :class:`GraphStack` s.
+
+    Holds the static edge indices (as :attr:`GraphBuilder.edges`) and the node counts, and builds
+    on first use, per edge type and device, the sparse (CSR) operators of the stacked message
+    passing: the mean over in-neighbours ``(N_dst, N_src)`` (entries ``1 / in-degree``), the sum of
+    edge messages into their destination ``(N_dst, E)``, and the node-major flattened edge index
+    of B graphs for convolutions without a stacked form.
+
+    Args:
+        edges: static edge type -> (2, E) int64.
+        n_nodes: node type -> count (bus, component, road, switch).
+    """
+
+    def __init__(self, edges: dict, n_nodes: dict[str, int]):
+        self.edges = edges
+        self.n_nodes = dict(n_nodes)
+        self.switch_comp = edges[SWITCH_EDGE][1].contiguous()
+        self._ops: dict = {}
+
+    @staticmethod
+    def _csr(rows: Tensor, cols: Tensor, values: Tensor, shape: tuple[int, int]) -> Tensor:
+        # coalesce sums repeated (row, col) entries: a repeated edge counts twice, as in PyG's scatter
+        with warnings.catch_warnings():  # torch calls its CSR support "beta"; the products used here are stable
+            warnings.simplefilter("ignore", UserWarning)
+            coo = torch.sparse_coo_tensor(torch.stack([rows, cols]), values, shape, check_invariants=True)
+            return coo.coalesce().to_sparse_csr()
+
+    def _op(self, key, device, make):
+        full = key + (str(device),)
+        op = self._ops.get(full)
+        if op is None:
+            op = self._ops[full] = make().to(device)
+        return op
+
+    def mean_matrix(self, et, device="cpu") -> Tensor:
+        """(N_dst, N_src) CSR: row i averages node i's in-neighbours over edge type ``et``."""
+        def make():
+            src, dst = self.edges[et]
+            deg = torch.bincount(dst, minlength=self.n_nodes[et[2]]).clamp(min=1).to(torch.float32)
+            return self._csr(dst, src, 1.0 / deg[dst], (self.n_nodes[et[2]], self.n_nodes[et[0]]))
+        return self._op(("mean", et), device, make)
+
+    def sum_matrix(self, et, device="cpu") -> Tensor:
+        """(N_dst, E) CSR of ones: row i sums the messages of the edges into node i."""
+        def make():
+            dst = self.edges[et][1]
+            E = dst.shape[0]
+            return self._csr(dst, torch.arange(E), torch.ones(E), (self.n_nodes[et[2]], E))
+        return self._op(("sum", et), device, make)
+
+    def flat_edge_index(self, et, n_graphs: int, device="cpu") -> Tensor:
+        """(2, E * B) edge index of B stacked graphs flattened node-major (node n of graph b is row
+        ``n * B + b``), edges ordered edge-major (edge e of graph b is column ``e * B + b``)."""
+        flat = [k for k in self._ops if k[0] == "flat"]
+        if len(flat) > 64:  # bounded: batch sizes vary
+            for k in flat:
+                del self._ops[k]
+        return self._op(("flat", et, n_graphs), device,
+                        lambda: (self.edges[et][:, :, None] * n_graphs + torch.arange(n_graphs)).reshape(2, -1))
+
+
+@dataclass
+class GraphStack:
+    """B decision graphs of one feeder and crew count, node features stacked node-major.
+
+    Attributes:
+        topology: the feeder's static structure.
+        x: node type -> (N_t, B, NODE_DIMS[t]) float32 (bus, component, road, crew), as
+            :meth:`GraphBuilder.build` lays out ``x`` of each node type.
+        switch_x: (S, B, SWITCH_DIM) the switch block.
+        segment_attr: (n_road_segments, B, EDGE_ATTR_DIM): the ``road_edge`` block; the
+            ``("road", "segment", "road")`` edge e and its reverse e + n_road_segments share row e.
+        crew_node: (K, B) int64 road node of each crew (the ``("crew", "at", "road")`` edges).
+        self_index: (B,) int64 the acting crew of each decision.
+        global_x: (B, GLOBAL_DIM).
+        action_mask: (B, n_actions) bool, in the env's action layout.
+    """
+
+    topology: Topology
+    x: dict
+    switch_x: Tensor
+    segment_attr: Tensor
+    crew_node: Tensor
+    self_index: Tensor
+    global_x: Tensor
+    action_mask: Tensor
+
+    @property
+    def num_graphs(self) -> int:
+        return int(self.global_x.shape[0])
+
+    @property
+    def n_crews(self) -> int:
+        return int(self.crew_node.shape[0])
+
+    def crew_road_rows(self) -> Tensor:
+        """(K * B,) row ``crew_node[k, b] * B + b`` of each crew's road node in the node-major
+        flattened road features (crew k of graph b is row ``k * B + b`` of the crew features)."""
+        B = self.num_graphs
+        return (self.crew_node * B + torch.arange(B, device=self.crew_node.device)).reshape(-1)
+
+    def to(self, device) -> "GraphStack":
+        """A copy on ``device`` (the topology builds its operators per device on first use)."""
+        mv = lambda t: t.to(device, non_blocking=True)  # noqa: E731
+        return GraphStack(self.topology, {k: mv(v) for k, v in self.x.items()}, mv(self.switch_x),
+                          mv(self.segment_attr), mv(self.crew_node), mv(self.self_index), mv(self.global_x),
+                          mv(self.action_mask))
+
+
+def _node_major(a: np.ndarray) -> Tensor:
+    """(B, N, F) -> (N, B, F) contiguous float32 tensor."""
+    return torch.from_numpy(np.ascontiguousarray(np.asarray(a, np.float32).transpose(1, 0, 2)))
+
+
+_BUILDERS: dict = {}
+
+
+def builder_for(graph_edges: dict, n_crews: int) -> "GraphBuilder":
+    """A :class:`GraphBuilder` for these edges and crew count, shared by every caller with equal edges
+    (so that a feeder's :class:`Topology` is built once per process, not once per episode)."""
+    h = hashlib.blake2b(digest_size=16)
+    for k in sorted(graph_edges):
+        h.update(repr(k).encode())
+        h.update(np.ascontiguousarray(np.asarray(graph_edges[k], dtype=np.int64)).tobytes())
+    key = (h.hexdigest(), int(n_crews))
+    b = _BUILDERS.get(key)
+    if b is None:
+        if len(_BUILDERS) >= 32:
+            _BUILDERS.pop(next(iter(_BUILDERS)))
+        b = _BUILDERS[key] = GraphBuilder(graph_edges, n_crews)
+    return b
 
 
 class GraphBuilder:
@@ -116,6 +279,7 @@ class GraphBuilder:
         }
         self.switch_comp = sc[1].numpy().copy()
         self.crew_arange = torch.arange(self.n_crews)
+        self._topology: Topology | None = None
 
     def __repr__(self) -> str:
         return (f"{self.__class__.__name__}(n_crews={self.n_crews}, n_switches={self.n_switches}, "
@@ -166,3 +330,39 @@ class GraphBuilder:
         d.global_x = torch.from_numpy(np.asarray(o["global"], dtype=np.float32).reshape(1, -1))
         d.action_mask = torch.from_numpy(np.asarray(action_mask).astype(bool))
         return d
+
+    def topology(self, n_nodes: dict[str, int]) -> Topology:
+        """The feeder's :class:`Topology` (built once; ``n_nodes`` from the observation's block shapes)."""
+        t = self._topology
+        if t is None or t.n_nodes != n_nodes:
+            t = self._topology = Topology(self.edges, n_nodes)
+        return t
+
+    def stack(self, observations: list[dict], agent_indices) -> GraphStack:
+        """B decisions as one :class:`GraphStack` (the env's observations and the acting crews)."""
+        return self.stack_arrays(stack_observations(observations), agent_indices)
+
+    def stack_arrays(self, blocks: dict[str, np.ndarray], agent_indices) -> GraphStack:
+        """A :class:`GraphStack` from observation blocks stacked batch-first (:func:`stack_observations`)."""
+        comp = np.asarray(blocks["component"], np.float32)
+        B, n_c = comp.shape[0], comp.shape[1]
+        crew = blocks["crew"]
+        if crew.shape[1] != self.n_crews:
+            raise ValueError(f"observation has {crew.shape[1]} crews, builder expects {self.n_crews}")
+        cx = np.zeros((n_c, B, NODE_DIMS["component"]), np.float32)
+        cx[:, :, :N_COMP_FEAT] = comp.transpose(1, 0, 2)
+        sw = np.asarray(blocks["switch"], np.float32).reshape(B, self.n_switches, SWITCH_DIM)
+        if self.n_switches:
+            cx[self.switch_comp, :, N_COMP_FEAT:N_COMP_FEAT + SWITCH_DIM] = sw.transpose(1, 0, 2)
+            cx[self.switch_comp, :, -1] = 1.0
+        x = {"bus": _node_major(blocks["bus"]), "component": torch.from_numpy(cx), "road": _node_major(blocks["road"]),
+             "crew": _node_major(crew)}
+        n_nodes = {"bus": x["bus"].shape[0], "component": n_c, "road": x["road"].shape[0], "switch": self.n_switches}
+        mask = np.asarray(blocks["action_mask"])
+        return GraphStack(
+            topology=self.topology(n_nodes), x=x, switch_x=_node_major(sw),
+            segment_attr=_node_major(blocks["road_edge"]),
+            crew_node=torch.from_numpy(np.ascontiguousarray(np.asarray(blocks["crew_node"]).T.astype(np.int64))),
+            self_index=torch.as_tensor(np.asarray(agent_indices, dtype=np.int64).reshape(B)),
+            global_x=torch.from_numpy(np.ascontiguousarray(np.asarray(blocks["global"], np.float32).reshape(B, -1))),
+            action_mask=torch.from_numpy(mask.astype(bool)))

@@ -1,4 +1,11 @@
-"""The full restoration policy: encoder + per-crew GRU memory + actor + centralized critic."""
+"""The full restoration policy: encoder + per-crew GRU memory + actor + centralized critic.
+
+A forward pass runs in three parts: the encoder (node embeddings; it does not depend on the GRU
+state), one GRU step per decision, and the actor and critic heads. On a fixed-topology
+:class:`~.graph.GraphStack` they are exposed separately (:meth:`RestorationPolicyNet.encode`,
+:meth:`~RestorationPolicyNet.step_memory`, :meth:`~RestorationPolicyNet.decode`) so that a learner
+encodes a whole minibatch once, scans the GRU over the recurrent chunks, then runs the heads once.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +15,14 @@ import torch
 from torch import Tensor, nn
 from torch_geometric.data import Batch, HeteroData
 
+from . import rows
 from .actor import CrewActor, assemble_actions, masked_distribution, select_actions
 from .critic import CentralCritic
 from .encoder import HeteroEncoder
-from .graph import GLOBAL_DIM, SWITCH_EDGE, node_batch, node_counts
+from .graph import GLOBAL_DIM, SWITCH_EDGE, GraphStack, node_batch, node_counts
 from .memory import CrewMemory
 
-__all__ = ["PolicyOutput", "RestorationPolicyNet"]
+__all__ = ["Encoding", "PolicyOutput", "RestorationPolicyNet"]
 
 
 class PolicyOutput(NamedTuple):
@@ -26,6 +34,29 @@ class PolicyOutput(NamedTuple):
     lengths: Tensor
     value: Tensor
     h: Tensor
+
+
+class Encoding(NamedTuple):
+    """The GRU-independent part of a forward pass over a :class:`~.graph.GraphStack` of B decisions.
+
+    ``comp_emb`` (N_c, B, H), ``comp_x`` (N_c, B, NODE_DIMS["component"]), ``switch_emb`` (S, B, H),
+    ``switch_x`` (S, B, SWITCH_DIM), ``crew_self`` (B, H) the acting crew's embedding, ``global_x``
+    (B, GLOBAL_DIM), ``pooled`` (B, 4H) the critic's mean embeddings, ``mask`` (B, n_actions) bool.
+    """
+
+    comp_emb: Tensor
+    comp_x: Tensor
+    switch_emb: Tensor
+    switch_x: Tensor
+    crew_self: Tensor
+    global_x: Tensor
+    pooled: Tensor
+    mask: Tensor
+
+    @property
+    def memory_input(self) -> Tensor:
+        """The GRU input ``[crew_self, global_x]`` (B, H + GLOBAL_DIM)."""
+        return torch.cat([self.crew_self, self.global_x], -1)
 
 
 class RestorationPolicyNet(nn.Module):
@@ -43,8 +74,10 @@ class RestorationPolicyNet(nn.Module):
         gru_hidden: GRU state size G.
         heads: GATv2 heads.
 
-    Shapes: ``forward(batch, h)`` with a :class:`HeteroData` or :class:`Batch` of B graphs and
-    ``h`` (B, G) -> :class:`PolicyOutput`.
+    Shapes: ``forward(batch, h)`` with a :class:`HeteroData` or :class:`Batch` of B graphs (any mix
+    of feeders), or a :class:`~.graph.GraphStack` of B decisions on one feeder, and ``h`` (B, G) ->
+    :class:`PolicyOutput`. On a stack every op is row-stable (:mod:`.rows`): a decision gets the
+    same bits whichever other decisions share its batch.
     """
 
     def __init__(self, hidden: int = 64, layers: int = 2, conv: str = "sage", gru_hidden: int = 128, heads: int = 1):
@@ -75,7 +108,38 @@ class RestorationPolicyNet(nn.Module):
         """Node embeddings {t: (N_t, H)}."""
         return self.encoder(data.x_dict, data.edge_index_dict, data.edge_attr_dict)
 
-    def forward(self, data: HeteroData | Batch, h: Tensor) -> PolicyOutput:
+    # ------------------------------------------------------------------ fixed-topology stacks
+    def encode(self, s: GraphStack) -> Encoding:
+        """Everything of a forward pass over ``s`` that does not depend on the GRU state."""
+        emb = self.encoder.forward_stack(s)
+        B = s.num_graphs
+        crew_self = emb["crew"][s.self_index, torch.arange(B, device=s.self_index.device)]
+        sw_comp = s.topology.switch_comp.to(s.self_index.device)
+        return Encoding(emb["component"], s.x["component"], emb["component"][sw_comp], s.switch_x, crew_self,
+                        s.global_x, self.critic.pool_stack(emb), s.action_mask)
+
+    def step_memory(self, x: Tensor, h: Tensor) -> Tensor:
+        """One GRU step (row-stable): ``x`` (B, H + GLOBAL_DIM), ``h`` (B, G) -> (B, G)."""
+        return rows.gru_cell(self.memory.cell, x, h)
+
+    def decode(self, enc: Encoding, new_h: Tensor) -> tuple[Tensor, Tensor]:
+        """Actor logits (B, n_actions) (raw; mask with ``enc.mask``) and critic values (B,) given the
+        new GRU states ``new_h`` (B, G)."""
+        ctx = torch.cat([enc.crew_self, new_h], -1)
+        logits = self.actor.forward_stack(ctx, enc.comp_emb, enc.comp_x, enc.switch_emb, enc.switch_x)
+        return logits, self.critic.head(enc.pooled, enc.global_x, enc.crew_self, new_h)
+
+    def _forward_stack(self, s: GraphStack, h: Tensor) -> PolicyOutput:
+        enc = self.encode(s)
+        new_h = self.step_memory(enc.memory_input, h)
+        logits, value = self.decode(enc, new_h)
+        B, A = logits.shape
+        return PolicyOutput(logits, enc.mask, torch.full((B,), A, dtype=torch.long), value, new_h)
+
+    # ------------------------------------------------------------------ forward
+    def forward(self, data: HeteroData | Batch | GraphStack, h: Tensor) -> PolicyOutput:
+        if isinstance(data, GraphStack):
+            return self._forward_stack(data, h)
         emb = self.embed(data)
         gx = data.global_x
         B = gx.shape[0]
@@ -96,14 +160,14 @@ class RestorationPolicyNet(nn.Module):
         return PolicyOutput(logits, mask, lengths, value, new_h)
 
     @torch.no_grad()
-    def act(self, data: HeteroData | Batch, h: Tensor, greedy: bool = False, temperature: float = 1.0,
+    def act(self, data: HeteroData | Batch | GraphStack, h: Tensor, greedy: bool = False, temperature: float = 1.0,
             generator: torch.Generator | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Actions (B,), their log-probs (B,), values (B,) and new GRU states (B, G)."""
         out = self(data, h)
         a, logp = select_actions(out.logits, out.mask, greedy, temperature, generator)
         return a, logp, out.value, out.h
 
-    def evaluate(self, data: HeteroData | Batch, h: Tensor, actions: Tensor, temperature: float = 1.0
+    def evaluate(self, data: HeteroData | Batch | GraphStack, h: Tensor, actions: Tensor, temperature: float = 1.0
                  ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """For training: log-probs (B,), entropies (B,), values (B,) and new GRU states (B, G)."""
         out = self(data, h)

@@ -2,21 +2,23 @@
 
 Layer: above ``envs`` and ``models``, below ``train``, ``eval`` and ``replay``. Every method
 (heuristic or learned) implements :class:`Policy` and is constructed by name with
-:func:`make_policy`; :func:`run_episode` is the only loop that plays an episode.
+:func:`make_policy`; :func:`run_episodes` is the only loop that plays episodes (several in lockstep,
+with one batched call for :class:`BatchPolicy` policies; :func:`run_episode` plays one).
 
 ``LearnedPolicy`` (``make_policy("mappo")``) loads torch, so it is imported on first use.
 """
 
 from importlib import import_module
 
-from .episode import METRIC, METRICS, TIMING_METRICS, Metric, run_episode, timing_summary
+from .episode import METRIC, METRICS, TIMING_METRICS, EpisodeJob, Metric, run_episode, run_episodes, timing_summary
 from .heuristics import GreedyValuePolicy, SwitchGreedyPolicy, TravelAwarePolicy, switch_rate, value_rate
 from .pretrained import pretrained_path, shipped_feeders
-from .protocol import HoldPolicy, Policy, RandomPolicy, available_policies, env_info, make_policy, policy_module, register
+from .protocol import (BatchPolicy, HoldPolicy, Policy, RandomPolicy, available_policies, env_info, make_policy,
+                       policy_module, register)
 
-__all__ = ["GreedyValuePolicy", "HoldPolicy", "LearnedPolicy", "METRIC", "METRICS", "Metric", "Policy", "RandomPolicy",
+__all__ = ["BatchPolicy", "EpisodeJob", "GreedyValuePolicy", "HoldPolicy", "LearnedPolicy", "METRIC", "METRICS", "Metric", "Policy", "RandomPolicy",
            "SwitchGreedyPolicy", "TIMING_METRICS", "TravelAwarePolicy", "available_policies", "env_info", "make_policy",
-           "policy_module", "pretrained_path", "register", "run_episode", "shipped_feeders", "switch_rate", "timing_summary", "value_rate"]
+           "policy_module", "pretrained_path", "register", "run_episode", "run_episodes", "shipped_feeders", "switch_rate", "timing_summary", "value_rate"]
 
 _LAZY = {"LearnedPolicy": "learned"}
 

@@ -3,6 +3,11 @@
 ``make_policy("mappo")`` (or :class:`LearnedPolicy` directly) takes the network from, first match
 wins: the ``net=`` argument, the ``checkpoint=`` path, then the checkpoint shipped for the
 episode's feeder in ``marl_restore/models/pretrained/<feeder>.pt`` (chosen at :meth:`reset`).
+
+Decisions run through the fixed-topology path (:meth:`~marl_restore.models.GraphBuilder.stack`):
+one decision alone, or the pending decisions of several episodes in one batched forward
+(:meth:`LearnedPolicy.act_batch`, called by :func:`~marl_restore.policies.run_episodes`). The
+network is row-stable on that path, so a decision's probabilities are the same bits either way.
 """
 
 from __future__ import annotations
@@ -16,12 +21,31 @@ import torch
 
 from ..models.actor import masked_distribution
 from ..models.checkpoint import load_checkpoint, model_from_checkpoint
-from ..models.graph import GraphBuilder
-from ..models.policy_net import RestorationPolicyNet
+from ..models.graph import GraphBuilder, builder_for
+from ..models.policy_net import PolicyOutput, RestorationPolicyNet
 from .pretrained import pretrained_path, shipped_feeders
 from .protocol import register
 
-__all__ = ["LearnedPolicy"]
+__all__ = ["LearnedPolicy", "forward_groups"]
+
+
+def forward_groups(net: RestorationPolicyNet, builders: list[GraphBuilder], observations: list[dict],
+                   agent_indices: list[int], h: torch.Tensor) -> list[tuple[list[int], PolicyOutput]]:
+    """One forward per feeder over B decisions: decision i is ``observations[i]`` of crew
+    ``agent_indices[i]``, built by ``builders[i]``, with GRU state ``h[i]`` (B, G).
+
+    Returns ``[(positions, output)]``: the decisions of one builder (one feeder), in their order,
+    and the network's :class:`~marl_restore.models.PolicyOutput` over them (no gradient).
+    """
+    groups: dict[int, list[int]] = {}
+    for i, b in enumerate(builders):
+        groups.setdefault(id(b), []).append(i)
+    out = []
+    with torch.no_grad():
+        for idx in groups.values():
+            stack = builders[idx[0]].stack([observations[i] for i in idx], [agent_indices[i] for i in idx])
+            out.append((idx, net(stack, h[idx])))
+    return out
 
 
 class _Forward(NamedTuple):
@@ -39,9 +63,9 @@ class LearnedPolicy:
     """Greedy (or tempered sampling) actions of a trained :class:`RestorationPolicyNet`.
 
     One GRU state per crew, zeroed at :meth:`reset`. :meth:`explain` returns the action
-    probabilities and the value of a decision; it reuses the forward pass of an :meth:`act` on
-    the same observation object (and vice versa), so recording a learned policy costs no extra
-    network call.
+    probabilities and the value of a decision; it reuses the forward pass of an :meth:`act` (or
+    of the :meth:`act_batch` that included it) on the same observation object, and vice versa,
+    so recording a learned policy costs no extra network call.
 
     Args:
         checkpoint: a checkpoint path (see the module docstring for the fallback).
@@ -89,7 +113,7 @@ class LearnedPolicy:
             self._load(p)
         agents = env_info["agents"]
         self.index = {a: k for k, a in enumerate(agents)}
-        self.builder = GraphBuilder(env_info["graph_edges"], len(agents))
+        self.builder = builder_for(env_info["graph_edges"], len(agents))
         self.h = self.net.initial_state(len(agents))
         self._last = None
         if seed is not None:
@@ -99,13 +123,35 @@ class LearnedPolicy:
         last = self._last
         if last is not None and last.agent == agent and last.observation is observation:
             return last
-        k = self.index[agent]
-        with torch.no_grad():
-            out = self.net(self.builder.build(observation, k), self.h[k:k + 1])
-            dist = masked_distribution(out.logits, out.mask, self.temperature)
-        value = (float(out.value[0]) * self.value_std + self.value_mean) / self.reward_scale
-        self._last = _Forward(agent, observation, dist.probs[0, :int(out.lengths[0])], value, out.h[0])
+        self._last = self._forward_many([self], [observation], [agent])[0]
         return self._last
+
+    @staticmethod
+    def _forward_many(policies: list["LearnedPolicy"], observations: list[dict], agents: list[str]) -> list[_Forward]:
+        """The forward passes of several policies' decisions (same network and temperature), batched."""
+        ks = [p.index[a] for p, a in zip(policies, agents)]
+        h = torch.stack([p.h[k] for p, k in zip(policies, ks)])
+        out: list = [None] * len(policies)
+        temperature = policies[0].temperature
+        for idx, o in forward_groups(policies[0].net, [p.builder for p in policies], observations, ks, h):
+            with torch.no_grad():
+                probs = masked_distribution(o.logits, o.mask, temperature).probs
+            for j, i in enumerate(idx):
+                p = policies[i]
+                value = (float(o.value[j]) * p.value_std + p.value_mean) / p.reward_scale
+                out[i] = _Forward(agents[i], observations[i], probs[j, :int(o.lengths[j])], value, o.h[j])
+        return out
+
+    def batch_key(self):
+        """Policies with the same network and temperature act in one batched forward."""
+        return id(self.net), self.temperature
+
+    @classmethod
+    def act_batch(cls, policies: list["LearnedPolicy"], observations: list[dict], agents: list[str]) -> list[int]:
+        """``[p.act(o, a) for ...]`` with one forward for all (each policy keeps it for :meth:`explain`)."""
+        for p, f in zip(policies, cls._forward_many(policies, observations, agents)):
+            p._last = f
+        return [p.act(o, a) for p, o, a in zip(policies, observations, agents)]
 
     def explain(self, observation: dict, agent: str) -> dict:
         """``{"probs": (n_actions,) float array, "value": float}`` (value in reward units)."""

@@ -11,8 +11,8 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Policy", "register", "make_policy", "available_policies", "env_info", "policy_module", "RandomPolicy",
-           "HoldPolicy"]
+__all__ = ["Policy", "BatchPolicy", "register", "make_policy", "available_policies", "env_info", "policy_module",
+           "RandomPolicy", "HoldPolicy"]
 
 
 @runtime_checkable
@@ -28,6 +28,23 @@ class Policy(Protocol):
     def reset(self, env_info: dict, seed: int | None = None) -> None: ...
 
     def act(self, observation: dict, agent: str) -> int: ...
+
+
+@runtime_checkable
+class BatchPolicy(Policy, Protocol):
+    """A :class:`Policy` whose instances can act together (one per episode, several episodes at once).
+
+    :func:`~.episode.run_episodes` groups the pending decisions of its running episodes by
+    ``(type(policy), policy.batch_key())`` and calls ``type(policy).act_batch(policies,
+    observations, agents)`` once per group, e.g. one batched network forward. The actions must be
+    those each ``policy.act(observation, agent)`` would return (batching is a speed-up, never a
+    change of behaviour), and each policy's state must advance as if it had acted alone.
+    """
+
+    def batch_key(self): ...
+
+    @classmethod
+    def act_batch(cls, policies: list, observations: list[dict], agents: list[str]) -> list[int]: ...
 
 
 _REGISTRY: dict[str, Callable[..., Policy]] = {}

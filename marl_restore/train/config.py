@@ -23,6 +23,8 @@ class TrainConfig:
         updates: PPO updates (each: collect, then ``epochs`` passes over the batch).
         episodes_per_update: episodes collected per update.
         workers: rollout worker processes (0: collect in the learner process).
+        rollout_envs: environments each worker plays in lockstep, with one batched network forward
+            over their pending decisions (results do not depend on it, only the speed and memory).
         lr: Adam learning rate.
         gamma: discount per simulated hour (the decision-to-decision discount is ``gamma ** dt_h``).
         gae_lambda: GAE lambda.
@@ -61,6 +63,8 @@ class TrainConfig:
             expert's action in the states the learner reaches (DAgger), which removes the
             compounding error of cloning on the expert's states only.
         torch_threads: torch intra-op threads of the learner process (rollout workers use one).
+        device: where the learner runs its minibatches: ``"cpu"`` (default, the tested path) or
+            ``"cuda"`` / ``"cuda:N"`` when a GPU is present (rollouts stay on the CPU).
     """
 
     feeders: tuple[str, ...] = (EnvConfig.feeder,)
@@ -69,6 +73,7 @@ class TrainConfig:
     updates: int = 100
     episodes_per_update: int = 8
     workers: int = 2
+    rollout_envs: int = 8
     lr: float = 3e-4
     gamma: float = 0.98
     gae_lambda: float = 0.95
@@ -98,6 +103,7 @@ class TrainConfig:
     expert: str = "switch-greedy"
     dagger: bool = False
     torch_threads: int = 1
+    device: str = "cpu"
 
     # ------------------------------------------------------------------ checks
     def validate(self) -> "TrainConfig":
@@ -115,7 +121,7 @@ class TrainConfig:
         if not isinstance(self.eval_crews, tuple) or not all(is_int(k) and k >= 1 for k in self.eval_crews):
             bad("eval_crews", "must be a tuple of integers >= 1 (empty: derived from crews)")
         check_family("TrainConfig.family", self.family)
-        for name in ("updates", "episodes_per_update", "epochs", "minibatch_size", "chunk_len", "hidden", "layers",
+        for name in ("updates", "episodes_per_update", "rollout_envs", "epochs", "minibatch_size", "chunk_len", "hidden", "layers",
                      "gru_hidden"):
             if not is_int(getattr(self, name)) or getattr(self, name) < 1:
                 bad(name, "must be an integer >= 1")
@@ -138,6 +144,9 @@ class TrainConfig:
                 bad(name, "must be a number >= 0")
         if self.clip <= 0:
             bad("clip", "must be > 0")
+        if not isinstance(self.device, str) or not (self.device == "cpu" or self.device == "cuda"
+                                                    or (self.device.startswith("cuda:") and self.device[5:].isdigit())):
+            bad("device", "must be 'cpu', 'cuda' or 'cuda:N'")
         if not isinstance(self.dagger, bool):
             bad("dagger", "must be True or False")
         if self.expert not in EXPERTS:

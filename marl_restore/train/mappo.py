@@ -18,7 +18,7 @@ import shlex
 import shutil
 import sys
 import time
-from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -27,17 +27,18 @@ from torch.utils.tensorboard import SummaryWriter
 
 from .. import __version__
 from .._atomic import atomic_open
-from ..models.graph import GraphBuilder, collate
 from ..models.policy_net import RestorationPolicyNet
 from ..models.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+from .batch import RolloutBatch, evaluate_chunks
+from .batch import build_batch as _build_batch
 from .config import TrainConfig
-from .gae import compute_gae
 from .rollout import RolloutPool, eval_tasks, graph_edges_for, sample_tasks
 
 __all__ = ["train", "RunningMeanStd", "RolloutBatch", "build_batch", "ppo_update", "evaluate_policy"]
 
 #: TrainConfig fields that may change when resuming a run (everything else must match)
-RESUMABLE_CHANGES = ("updates", "workers", "eval_every", "eval_scenarios", "eval_crews", "torch_threads")
+RESUMABLE_CHANGES = ("updates", "workers", "rollout_envs", "eval_every", "eval_scenarios", "eval_crews", "torch_threads",
+                     "device")
 
 
 class RunningMeanStd:
@@ -75,89 +76,20 @@ class RunningMeanStd:
         return self
 
 
-@dataclass
-class RolloutBatch:
-    """Flat arrays over all decisions of an update, plus the recurrent chunks (index arrays)."""
-
-    graphs: list
-    actions: torch.Tensor
-    expert: torch.Tensor
-    old_logp: torch.Tensor
-    old_value: torch.Tensor  # normalised, as predicted at collection
-    h_in: torch.Tensor
-    active: torch.Tensor
-    advantages: torch.Tensor
-    returns: torch.Tensor  # unnormalised (reward-scaled) returns
-    values_real: np.ndarray
-    chunks: list
-
-    def __len__(self) -> int:
-        return len(self.graphs)
-
-
-_BUILDERS: dict = {}
-
-
-def _builder(cfg: TrainConfig, feeder: str, K: int) -> GraphBuilder:
-    key = (feeder, K)
-    if key not in _BUILDERS:
-        _BUILDERS[key] = GraphBuilder(graph_edges_for(cfg, feeder, K), K)
-    return _BUILDERS[key]
-
-
 def build_batch(results: list[dict], cfg: TrainConfig, vnorm: RunningMeanStd) -> RolloutBatch:
-    """GAE per crew trajectory (values de-normalised first), decision graphs, chunks."""
-    graphs, chunks, cols = [], [], {k: [] for k in ("action", "expert", "logp", "value", "h_in", "active")}
-    advs, rets, vreal = [], [], []
-    for res in results:
-        for tr in res["trajectories"]:
-            b = _builder(cfg, tr["feeder"], tr["n_crews"])
-            start = len(graphs)
-            graphs.extend(b.build(o, tr["agent"]) for o in tr["obs"])
-            v = vnorm.denormalize(tr["value"].astype(np.float64))
-            adv, ret = compute_gae(tr["reward"], v, tr["done"], tr["dt_h"], 0.0, cfg.gamma, cfg.gae_lambda)
-            advs.append(adv), rets.append(ret), vreal.append(v)
-            for k in cols:
-                cols[k].append(tr[k])
-            T = len(tr["action"])
-            chunks.extend(np.arange(start + s, start + min(s + cfg.chunk_len, T)) for s in range(0, T, cfg.chunk_len))
-    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in cols.items()}
-    return RolloutBatch(
-        graphs=graphs, actions=torch.as_tensor(cat["action"], dtype=torch.long),
-        expert=torch.as_tensor(cat["expert"], dtype=torch.long),
-        old_logp=torch.as_tensor(cat["logp"], dtype=torch.float32),
-        old_value=torch.as_tensor(cat["value"], dtype=torch.float32),
-        h_in=torch.as_tensor(cat["h_in"], dtype=torch.float32).reshape(len(graphs), -1),
-        active=torch.as_tensor(cat["active"], dtype=torch.bool),
-        advantages=torch.as_tensor(np.concatenate(advs) if advs else np.zeros(0), dtype=torch.float32),
-        returns=torch.as_tensor(np.concatenate(rets) if rets else np.zeros(0), dtype=torch.float32),
-        values_real=np.concatenate(vreal) if vreal else np.zeros(0), chunks=chunks)
-
-
-def run_chunks(net: RestorationPolicyNet, batch: RolloutBatch, chunk_ids, actions: torch.Tensor):
-    """Re-run the GRU over chunks from their stored start states.
-
-    Returns decision indices (N,) and their log-probs, entropies and (normalised) values (N,).
-    """
-    chunks = [batch.chunks[c] for c in chunk_ids]
-    h = batch.h_in[[int(ch[0]) for ch in chunks]]
-    idx_all, logp_all, ent_all, v_all = [], [], [], []
-    for j in range(max(len(ch) for ch in chunks)):
-        alive = [i for i, ch in enumerate(chunks) if len(ch) > j]
-        idx = torch.as_tensor([int(chunks[i][j]) for i in alive])
-        alive_t = torch.as_tensor(alive)
-        data = collate([batch.graphs[int(t)] for t in idx])
-        logp, ent, v, hn = net.evaluate(data, h[alive_t], actions[idx])
-        h = h.index_copy(0, alive_t, hn)
-        idx_all.append(idx), logp_all.append(logp), ent_all.append(ent), v_all.append(v)
-    return torch.cat(idx_all), torch.cat(logp_all), torch.cat(ent_all), torch.cat(v_all)
+    """GAE per crew trajectory, decision groups and chunks (:func:`.batch.build_batch`)."""
+    return _build_batch(results, cfg, vnorm, partial(graph_edges_for, cfg))
 
 
 def ppo_update(net, optimizer, batch: RolloutBatch, cfg: TrainConfig, vnorm: RunningMeanStd, ent_coef: float,
                rng: np.random.Generator, bc: bool = False) -> dict:
     """``epochs`` passes of minibatches of chunks. With ``bc`` the policy loss is the
-    cross-entropy of the expert's actions (behaviour cloning) instead of the PPO objective."""
-    targets = torch.as_tensor(vnorm.normalize(batch.returns.numpy().astype(np.float64)), dtype=torch.float32)
+    cross-entropy of the expert's actions (behaviour cloning) instead of the PPO objective.
+    Runs on the device of ``net``'s parameters."""
+    device = next(net.parameters()).device
+    targets = torch.as_tensor(vnorm.normalize(batch.returns.numpy().astype(np.float64)), dtype=torch.float32,
+                              device=device)
+    batch = batch.to(device)
     chunks_per_mb = max(1, cfg.minibatch_size // cfg.chunk_len)
     actions = batch.expert if bc else batch.actions
     sums = {k: 0.0 for k in ("policy", "value", "entropy", "approx_kl", "clip_frac", "accuracy")}
@@ -165,13 +97,13 @@ def ppo_update(net, optimizer, batch: RolloutBatch, cfg: TrainConfig, vnorm: Run
     for _ in range(cfg.epochs):
         order = rng.permutation(len(batch.chunks))
         for s in range(0, len(order), chunks_per_mb):
-            idx, logp, ent, v = run_chunks(net, batch, order[s:s + chunks_per_mb], actions)
+            idx, logp, ent, v = evaluate_chunks(net, batch, order[s:s + chunks_per_mb], actions)
             act = batch.active[idx].float()
             n_act = act.sum().clamp(min=1.0)
             if bc:
                 pg_loss = -(logp * act).sum() / n_act
                 with torch.no_grad():
-                    approx_kl = clip_frac = torch.tensor(0.0)
+                    approx_kl = clip_frac = torch.tensor(0.0, device=device)
             else:
                 adv = batch.advantages[idx]
                 if act.sum() > 1:
@@ -208,7 +140,7 @@ def ppo_update(net, optimizer, batch: RolloutBatch, cfg: TrainConfig, vnorm: Run
             sums["clip_frac"] += float(clip_frac)
             n_mb += 1
     out = {k: v / max(n_mb, 1) for k, v in sums.items()}
-    y, yhat = batch.returns.numpy(), batch.values_real
+    y, yhat = batch.returns.cpu().numpy(), batch.values_real
     var_y = float(np.var(y)) if y.size else 0.0
     out["explained_variance"] = float("nan") if var_y == 0 else 1.0 - float(np.var(y - yhat)) / var_y
     return out
@@ -312,7 +244,10 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
 
     torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
-    net = RestorationPolicyNet(cfg.hidden, cfg.layers, cfg.conv, cfg.gru_hidden)
+    device = torch.device(cfg.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"TrainConfig.device = {cfg.device!r}: torch sees no CUDA device here; use 'cpu'")
+    net = RestorationPolicyNet(cfg.hidden, cfg.layers, cfg.conv, cfg.gru_hidden).to(device)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
     vnorm = RunningMeanStd()
     start, best = 1, -math.inf
@@ -375,7 +310,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         task = bar.add_task("ppo", total=cfg.updates, completed=start - 1, info="") if bar else None
         for update in range(start, cfg.updates + 1):
             t0 = time.perf_counter()
-            results = pool.run(net, sample_tasks(cfg, update), cfg)
+            results = pool.run(net, sample_tasks(cfg, update, label=False), cfg)  # PPO needs no expert labels
             t_collect = time.perf_counter() - t0
             batch = build_batch(results, cfg, vnorm)
             vnorm.update(batch.returns.numpy())

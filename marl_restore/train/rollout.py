@@ -1,12 +1,18 @@
 """Episode collection for MAPPO in CPU worker processes.
 
-Each worker keeps one environment (plus its :class:`~marl_restore.models.GraphBuilder` and the
-expert heuristic, ``TrainConfig.expert``) per environment configuration and receives the current
-weights with every batch of tasks. An episode is played by :func:`~marl_restore.policies.run_episode`
-with the network (or the expert) as the policy. An episode yields one trajectory per crew, at that crew's decision epochs:
-observation, action, log-prob, value, GRU state ``h_in``, the team reward accrued until the
-crew's next decision (AEC ``last()`` at its next turn, or the episode's final accumulation),
-``dt_h`` to that decision, ``done`` and ``active`` (0 where the mask allowed only HOLD).
+Each worker receives the current weights with every batch of tasks and plays
+``TrainConfig.rollout_envs`` episodes at once in lockstep (:func:`~marl_restore.policies.run_episodes`):
+the pending decisions of all of them go through one batched forward of the network
+(:meth:`_RolloutActor.act_batch`). It keeps one environment and one expert heuristic
+(``TrainConfig.expert``) per environment configuration and lockstep slot. An episode's result does
+not depend on the episodes it shared the lockstep with: the network is row-stable on the batched
+path and every episode samples from its own generator (seeded by ``sample_seed``).
+
+An episode yields one trajectory per crew, at that crew's decision epochs: the observation blocks
+stacked over its decisions (``blocks``, see :data:`.batch.BLOCK_KEYS`), action, log-prob, value,
+GRU state ``h_in``, the team reward accrued until the crew's next decision (AEC ``last()`` at its
+next turn, or the episode's final accumulation), ``dt_h`` to that decision, ``done``, ``active``
+(0 where the mask allowed only HOLD) and the expert's action (when the task asks for labels).
 
 Episodes end at termination or at the horizon; both count as ``done`` (the objective is
 finite-horizon, so the horizon is not bootstrapped).
@@ -22,13 +28,15 @@ import torch
 from ..envs.restore_env import env as make_env
 from ..hazards.families import MIXED_FAMILIES, SPLITS, mixed_family, split_seeds
 from ..models.actor import masked_distribution
-from ..models.graph import GraphBuilder
+from ..models.graph import builder_for, stack_observations
 from ..models.policy_net import RestorationPolicyNet
-from ..policies import env_info, make_policy, run_episode
+from ..policies import EpisodeJob, env_info, make_policy, run_episodes
+from ..policies.learned import forward_groups
 from ..workers import WorkerPool
 from .config import TrainConfig
 
-__all__ = ["EpisodeTask", "RolloutPool", "sample_tasks", "eval_tasks", "play_episode", "graph_edges_for", "MODES"]
+__all__ = ["EpisodeTask", "RolloutPool", "sample_tasks", "eval_tasks", "play_episode", "play_episodes", "graph_edges_for",
+           "MODES"]
 
 #: ``sample``: behaviour policy samples (PPO); ``greedy``: argmax, metrics only (evaluation);
 #: ``expert``: the expert heuristic acts (behaviour cloning).
@@ -37,7 +45,11 @@ MODES = ("sample", "greedy", "expert")
 
 @dataclass(frozen=True)
 class EpisodeTask:
-    """One episode to play: where, which scenario, and how to act."""
+    """One episode to play: where, which scenario, and how to act.
+
+    ``label``: record the expert's action at every decision (behaviour cloning and DAgger need
+    it; PPO does not, and its trajectories then hold -1).
+    """
 
     feeder: str
     n_crews: int
@@ -45,6 +57,7 @@ class EpisodeTask:
     scenario_seed: int
     sample_seed: int
     mode: str = "sample"
+    label: bool = True
 
 
 # ---------------------------------------------------------------------------------------------- sampling
@@ -56,10 +69,11 @@ def _curriculum(cfg, update: int) -> tuple[tuple[str, ...], tuple[int, ...]]:
     return families, crews
 
 
-def sample_tasks(cfg, update: int, mode: str = "sample") -> list[EpisodeTask]:
+def sample_tasks(cfg, update: int, mode: str = "sample", label: bool = True) -> list[EpisodeTask]:
     """The training episodes of ``update`` (deterministic in ``cfg.seed`` and ``update``).
 
-    Feeder, crew count, family and a train-split scenario seed are drawn per episode.
+    Feeder, crew count, family and a train-split scenario seed are drawn per episode; ``label``
+    asks for the expert's actions (see :class:`EpisodeTask`).
     """
     rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), int(update), MODES.index(mode)]))
     families, crews = _curriculum(cfg, update)
@@ -72,7 +86,7 @@ def sample_tasks(cfg, update: int, mode: str = "sample") -> list[EpisodeTask]:
             family=str(families[int(rng.integers(len(families)))]),
             scenario_seed=int(rng.integers(lo, hi)),
             sample_seed=int(rng.integers(2**31 - 1)),
-            mode=mode))
+            mode=mode, label=bool(label)))
     return tasks
 
 
@@ -90,14 +104,15 @@ _NET: dict = {}
 _KEYS = ("obs", "action", "logp", "value", "h_in", "reward", "dt_h", "done", "active", "expert")
 
 
-def _slot(cfg: TrainConfig, feeder: str, K: int):
+def _slot(cfg: TrainConfig, feeder: str, K: int, slot: int = 0):
+    """(env, graph builder, expert, env_info) of one environment configuration and lockstep slot."""
     env_cfg = cfg.env_config(feeder, K)
-    key = (env_cfg, cfg.expert)
+    key = (env_cfg, cfg.expert, int(slot))
     s = _SLOTS.get(key)
     if s is None:
         e = make_env(config=env_cfg)
         info = env_info(e)
-        s = _SLOTS[key] = (e, GraphBuilder(info["graph_edges"], K), make_policy(cfg.expert), info)
+        s = _SLOTS[key] = (e, builder_for(info["graph_edges"], K), make_policy(cfg.expert), info)
     return s
 
 
@@ -113,11 +128,11 @@ def _net(model_config: dict, state_dict: dict) -> RestorationPolicyNet:
 class _RolloutActor:
     """The network (or, in ``expert`` mode, the expert) as the policy of one episode, recording
     every crew's trajectory; :meth:`on_turn` closes a crew's previous decision with the reward
-    accrued until its next turn."""
+    accrued until its next turn. Actors of one network act together in :meth:`act_batch`."""
 
     name = "rollout"
 
-    def __init__(self, net: RestorationPolicyNet, builder: GraphBuilder, expert, task: "EpisodeTask",
+    def __init__(self, net: RestorationPolicyNet, builder, expert, task: "EpisodeTask",
                  temperature: float, reward_scale: float):
         self.net, self.builder, self.expert, self.task = net, builder, expert, task
         self.temperature, self.reward_scale = temperature, reward_scale
@@ -144,27 +159,44 @@ class _RolloutActor:
             self.pending[k] = False
 
     def act(self, obs: dict, agent: str) -> int:
-        k, mode = self.index[agent], self.task.mode
-        h_in = self.h[k:k + 1].clone()
-        with torch.no_grad():
-            out = self.net(self.builder.build(obs, k), h_in)
-            dist = masked_distribution(out.logits, out.mask, self.temperature)
+        return self.act_batch([self], [obs], [agent])[0]
+
+    def batch_key(self):
+        return id(self.net), self.temperature
+
+    @classmethod
+    def act_batch(cls, actors: list["_RolloutActor"], observations: list[dict], agents: list[str]) -> list[int]:
+        """Every actor's decision from one batched forward (the same numbers as one forward each)."""
+        ks = [a.index[ag] for a, ag in zip(actors, agents)]
+        h_in = torch.stack([a.h[k] for a, k in zip(actors, ks)])
+        actions: list = [None] * len(actors)
+        for idx, out in forward_groups(actors[0].net, [a.builder for a in actors], observations, ks, h_in):
+            with torch.no_grad():
+                dist = masked_distribution(out.logits, out.mask, actors[0].temperature)
+                probs, logp_all = dist.probs, dist.logits  # Categorical's logits are the log-probabilities
+            for j, i in enumerate(idx):
+                actions[i] = actors[i]._decide(observations[i], agents[i], ks[i], h_in[i], probs[j], logp_all[j],
+                                               float(out.value[j]), out.h[j])
+        return actions
+
+    def _decide(self, obs: dict, agent: str, k: int, h_in, probs, logp_all, value: float, h_new) -> int:
+        mode = self.task.mode
         if mode == "greedy":
-            a = int(dist.logits.argmax(-1)[0])
+            a = int(logp_all.argmax())
         elif mode == "expert":
             a = int(self.expert.act(obs, agent))
         else:
-            a = int(torch.multinomial(dist.probs, 1, generator=self.gen)[0, 0])
-        self.h[k] = out.h[0]
+            a = int(torch.multinomial(probs[None], 1, generator=self.gen)[0, 0])
+        self.h[k] = h_new
         if self.record:
             tr = self.trajs[k]
             tr["obs"].append(obs)
             tr["action"].append(a)
-            tr["logp"].append(float(dist.log_prob(torch.tensor([a]))[0]))
-            tr["value"].append(float(out.value[0]))
-            tr["h_in"].append(h_in[0].numpy().copy())
+            tr["logp"].append(float(logp_all[a]))
+            tr["value"].append(value)
+            tr["h_in"].append(h_in.numpy().copy())
             tr["active"].append(bool(np.count_nonzero(obs["action_mask"]) > 1))
-            tr["expert"].append(int(self.expert.act(obs, agent)) if mode != "expert" else a)
+            tr["expert"].append(a if mode == "expert" else int(self.expert.act(obs, agent)) if self.task.label else -1)
             self.pending[k] = True
         return a
 
@@ -184,33 +216,57 @@ class _RolloutActor:
             while len(tr["reward"]) < T:  # defensive: a decision the AEC loop never closed
                 tr["reward"].append(0.0), tr["dt_h"].append(0.0), tr["done"].append(1.0)
             out.append({
-                "obs": tr["obs"], "agent": k, "feeder": task.feeder, "n_crews": task.n_crews,
+                "blocks": stack_observations(tr["obs"]), "agent": k, "feeder": task.feeder, "n_crews": task.n_crews,
                 "action": np.asarray(tr["action"], np.int64), "logp": np.asarray(tr["logp"], np.float32),
                 "value": np.asarray(tr["value"], np.float32), "h_in": np.stack(tr["h_in"]).astype(np.float32),
                 "reward": np.asarray(tr["reward"], np.float32), "dt_h": np.asarray(tr["dt_h"], np.float32),
                 "done": np.asarray(tr["done"], np.float32), "active": np.asarray(tr["active"], bool),
                 "expert": np.asarray(tr["expert"], np.int64)})
+            tr["obs"] = []  # the blocks hold them now
         return out
 
 
-def play_episode(net: RestorationPolicyNet, task: EpisodeTask, cfg: TrainConfig) -> dict:
-    """Play one episode; returns ``{"task", "metrics", "trajectories"}`` (no trajectories when greedy)."""
-    e, builder, expert, _ = _slot(cfg, task.feeder, task.n_crews)
-    u = e.unwrapped
-    actor = _RolloutActor(net, builder, expert, task, cfg.temperature, cfg.reward_scale)
-    summary = run_episode(e, actor, options={"scenario_seed": task.scenario_seed, "family": task.family},
-                          seed=task.scenario_seed, on_turn=actor.on_turn,
-                          on_step=lambda _t: actor.add_step_reward(u.rewards))
+def _result(task: EpisodeTask, actor: _RolloutActor, summary: dict, feeder_name: str) -> dict:
     metrics = {"ens_mwh": float(summary["ens_mwh"]), "crit_t95_min": float(summary["crit_t95_min"]),
                "travel_km": float(summary["travel_km"]), "decisions": int(summary["decisions"]),
-               "reward": actor.team_reward, "feeder": u.feeder.name, "n_crews": task.n_crews, "family": task.family,
+               "reward": actor.team_reward, "feeder": feeder_name, "n_crews": task.n_crews, "family": task.family,
                "seed": task.scenario_seed}
     return {"task": task, "metrics": metrics, "trajectories": actor.trajectories()}
 
 
+def play_episodes(net: RestorationPolicyNet, tasks: list[EpisodeTask], cfg: TrainConfig) -> list[dict]:
+    """Play ``tasks``, ``cfg.rollout_envs`` at once in lockstep; results in task order, each
+    ``{"task", "metrics", "trajectories"}`` (no trajectories when greedy)."""
+    jobs, actors = [], []
+    for task in tasks:
+        builder, expert = _slot(cfg, task.feeder, task.n_crews)[1:3]
+        actor = _RolloutActor(net, builder, expert, task, cfg.temperature, cfg.reward_scale)
+        actors.append(actor)
+        jobs.append(EpisodeJob(task, actor, options={"scenario_seed": task.scenario_seed, "family": task.family},
+                               seed=task.scenario_seed, on_turn=actor.on_turn))
+    envs: dict[int, object] = {}
+
+    def env_for(job: EpisodeJob, slot: int):
+        e, _, expert, _ = _slot(cfg, job.env.feeder, job.env.n_crews, slot)
+        job.policy.expert = expert  # the expert of this slot: no two running episodes share one
+        u = e.unwrapped
+        job.on_step = lambda _t, a=job.policy, u=u: a.add_step_reward(u.rewards)
+        envs[id(job)] = u
+        return e
+
+    out: list = [None] * len(tasks)
+    for i, summary in run_episodes(jobs, n_envs=cfg.rollout_envs, env_for=env_for):
+        out[i] = _result(tasks[i], actors[i], summary, envs.pop(id(jobs[i])).feeder.name)
+    return out
+
+
+def play_episode(net: RestorationPolicyNet, task: EpisodeTask, cfg: TrainConfig) -> dict:
+    """Play one episode; returns ``{"task", "metrics", "trajectories"}`` (no trajectories when greedy)."""
+    return play_episodes(net, [task], cfg)[0]
+
+
 def _run_chunk(model_config: dict, state_dict: dict, tasks: list, cfg: TrainConfig) -> list[dict]:
-    net = _net(model_config, state_dict)
-    return [play_episode(net, t, cfg) for t in tasks]
+    return play_episodes(_net(model_config, state_dict), tasks, cfg)
 
 
 def graph_edges_for(cfg: TrainConfig, feeder: str, K: int) -> dict:

@@ -176,7 +176,7 @@ def test_dagger_warm_start_labels_learner_states_and_keeps_the_clone(toy_feeder,
 
     modes = []
     orig = mappo_mod.sample_tasks
-    monkeypatch.setattr(mappo_mod, "sample_tasks", lambda cfg, i, mode="sample": modes.append(mode) or orig(cfg, i, mode))
+    monkeypatch.setattr(mappo_mod, "sample_tasks", lambda cfg, i, mode="sample", **kw: modes.append(mode) or orig(cfg, i, mode, **kw))
     best = train(_tiny(toy_feeder, bc_warmstart_updates=3, dagger=True, updates=1), tmp_path / "d", progress=False)
     assert modes == ["expert", "sample", "sample", "sample"]  # 3 BC iterations, then the PPO update
     assert "eval/ens_mwh" in _scalars(tmp_path / "d") and 0 in [s for s, _ in _scalars(tmp_path / "d")["eval/ens_mwh"]]

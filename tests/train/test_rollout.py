@@ -21,11 +21,11 @@ def test_trajectories_per_crew(toy_feeder):
     total = 0.0
     for tr in trajs:
         T = len(tr["action"])
-        assert T == len(tr["obs"]) == len(tr["reward"]) == len(tr["dt_h"]) == tr["h_in"].shape[0]
+        assert T == len(tr["blocks"]["action_mask"]) == len(tr["reward"]) == len(tr["dt_h"]) == tr["h_in"].shape[0]
         assert tr["done"][-1] == 1.0 and not tr["done"][:-1].any()  # one episode: done only at its end
         assert (tr["dt_h"] >= 0).all()
         np.testing.assert_array_equal(tr["h_in"][0], 0.0)  # GRU state starts at zero
-        hold_only = np.array([np.count_nonzero(o["action_mask"]) == 1 for o in tr["obs"]])
+        hold_only = np.array([np.count_nonzero(m) == 1 for m in tr["blocks"]["action_mask"]])
         np.testing.assert_array_equal(tr["active"], ~hold_only)
         total = max(total, tr["reward"].sum())
     # each crew's rewards are the team reward accrued after its first decision: bounded by the episode total

@@ -1,0 +1,60 @@
+"""Row-stable dense ops: each output row is the same bits however many rows are computed at once.
+
+A CPU GEMM picks its kernel by the number of rows ``M``: for ``M`` below a small threshold (at
+most 15 for the shapes of this package, with oneDNN / MKL as shipped with torch 2.x) and for
+single-column outputs (a GEMV), the summation order, hence the last bits, change with ``M``.
+Batched inference (several decisions in one forward) would then give a decision other bits
+than the same decision alone, and a greedy action on a near-tie could depend on which other
+decisions shared its batch. These helpers pad small row counts to :data:`MIN_ROWS` and compute
+single-column outputs as a multiply-and-sum, so a decision's result does not depend on its batch
+(``tests/models/test_stack.py`` checks it bit for bit). Padding costs nothing that matters: it
+only happens when there are fewer than :data:`MIN_ROWS` rows.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+__all__ = ["MIN_ROWS", "linear", "mlp", "gru_cell"]
+
+#: row counts below this are padded with zero rows (the GEMM takes its large-M path from here on)
+MIN_ROWS = 16
+
+
+def _pad_rows(x: Tensor) -> Tensor:
+    return torch.cat([x, x.new_zeros(MIN_ROWS - x.shape[0], x.shape[1])]) if x.shape[0] < MIN_ROWS else x
+
+
+def linear(x: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tensor:
+    """``F.linear(x, weight, bias)`` over the last dim of ``x`` (any leading dims), row-stable."""
+    lead = x.shape[:-1]
+    x2 = x.reshape(-1, x.shape[-1])
+    n = x2.shape[0]
+    if weight.shape[0] == 1:  # a GEMV: its reduction order depends on n; a multiply-and-sum's does not
+        y = (x2 * weight).sum(-1, keepdim=True)
+        y = y + bias if bias is not None else y
+    else:
+        y = F.linear(_pad_rows(x2), weight, bias)[:n]
+    return y.reshape(*lead, weight.shape[0])
+
+
+def mlp(seq: nn.Sequential, x: Tensor) -> Tensor:
+    """An ``nn.Sequential`` of ``Linear`` and ``ReLU`` layers, row-stable."""
+    for m in seq:
+        if isinstance(m, nn.Linear):
+            x = linear(x, m.weight, m.bias)
+        elif isinstance(m, nn.ReLU):
+            x = torch.relu(x)
+        else:
+            raise TypeError(f"rows.mlp: {type(m).__name__} is not Linear or ReLU")
+    return x
+
+
+def gru_cell(cell: nn.GRUCell, x: Tensor, h: Tensor) -> Tensor:
+    """``cell(x, h)`` for (B, I) and (B, G), row-stable."""
+    n = x.shape[0]
+    if n >= MIN_ROWS:
+        return cell(x, h)
+    return cell(_pad_rows(x), _pad_rows(h))[:n]
