@@ -256,6 +256,9 @@ def train(
     seed: int = typer.Option(0, min=0, help="training seed"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     init_from: Optional[Path] = typer.Option(None, help="start from this checkpoint's weights (fine-tuning)"),
+    rollout_envs: int = typer.Option(8, min=1, help="episodes each rollout worker plays at once (one batched forward)"),
+    torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads of the learner (rollout workers use 1)"),
+    device: str = typer.Option("cpu", help="learner device: cpu, or cuda / cuda:N when a GPU is present"),
 ) -> None:
     """Train the shared GNN policy with MAPPO; keeps the best validation checkpoint."""
     from .models.checkpoint import CheckpointError  # lazy: loads torch
@@ -268,7 +271,7 @@ def train(
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
                          eval_scenarios=eval_scenarios, horizon_h=horizon_h, expert=expert, dagger=dagger, lr=lr,
                          entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0,
-                         value_coef=value_coef)
+                         value_coef=value_coef, rollout_envs=rollout_envs, torch_threads=torch_threads, device=device)
     except (ValueError, FileExistsError, FileNotFoundError, CheckpointError) as exc:
         fail(str(exc))
     console.print(f"best checkpoint: {best}")
@@ -288,6 +291,7 @@ def eval_cmd(
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     checkpoint: Optional[Path] = typer.Option(None, help="checkpoint for the mappo method (default: the shipped one)"),
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads per worker (learned policies)"),
+    batch_envs: int = typer.Option(8, min=1, help="episodes each worker plays at once; a learned policy acts on all in one forward"),
     resume: bool = typer.Option(False, help="skip the episodes an interrupted run with the same settings finished"),
     html: bool = typer.Option(False, "--html", help="with --record-dir: also write an HTML viewer beside each replay"),
 ) -> None:
@@ -309,7 +313,7 @@ def eval_cmd(
         fail("--checkpoint is for the mappo method, which is not in --methods")
     cfg = EvalConfig(feeder=feeder, n_crews=crews, methods=names, family=family, n_scenarios=scenarios, split=split,
                      workers=workers, horizon_h=horizon_h, record_dir=str(record_dir) if record_dir else None,
-                     policy_options=options, torch_threads=torch_threads)
+                     policy_options=options, torch_threads=torch_threads, batch_envs=batch_envs)
     try:
         cfg.validate()
     except ValueError as exc:

@@ -40,6 +40,9 @@ class EvalConfig:
         record_dir: when set, one replay file per episode is written there.
         policy_options: per-method constructor arguments, e.g. ``{"mappo": {"checkpoint": "best.pt"}}``.
         torch_threads: torch intra-op threads per worker (learned policies; small graphs want 1).
+        batch_envs: episodes each worker plays at once in lockstep; a learned policy acts on all
+            their pending decisions in one batched forward. The results do not depend on it (only
+            the speed and memory do).
     """
 
     feeder: str = EnvConfig.feeder
@@ -54,6 +57,7 @@ class EvalConfig:
     record_dir: str | None = None
     policy_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     torch_threads: int = 1
+    batch_envs: int = 8
 
     def __post_init__(self):
         if isinstance(self.methods, str):
@@ -94,6 +98,8 @@ class EvalConfig:
             raise ValueError(f"EvalConfig.workers = {self.workers!r}: must be an integer >= 1")
         if not _is_int(self.torch_threads) or self.torch_threads < 1:
             raise ValueError(f"EvalConfig.torch_threads = {self.torch_threads!r}: must be an integer >= 1")
+        if not _is_int(self.batch_envs) or not 1 <= self.batch_envs <= 256:
+            raise ValueError(f"EvalConfig.batch_envs = {self.batch_envs!r}: must be an integer in [1, 256]")
         if (not isinstance(self.horizon_h, (int, float)) or isinstance(self.horizon_h, bool)
                 or not math.isfinite(self.horizon_h) or self.horizon_h <= 0):
             raise ValueError(f"EvalConfig.horizon_h = {self.horizon_h!r}: must be a finite number > 0")

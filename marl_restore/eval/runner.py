@@ -22,7 +22,7 @@ from .._atomic import atomic_open, inside, safe_name
 from ..envs.config import EnvConfig
 from ..grid.loader import load_feeder
 from ..envs.restore_env import env as make_env
-from ..policies import METRICS, TIMING_METRICS, make_policy, policy_module, run_episode
+from ..policies import METRICS, TIMING_METRICS, EpisodeJob, make_policy, policy_class, policy_module, run_episodes
 from ..replay.recorder import RecordingEnv
 from ..workers import WorkerPool, set_torch_threads
 from .config import EvalConfig, scenario_list
@@ -43,46 +43,59 @@ def deterministic_columns(df: pd.DataFrame) -> list[str]:
 
 
 # ---------------------------------------------------------------------------------------------- worker
-_ENV_CACHE: dict[EnvConfig, object] = {}
+_ENV_CACHE: dict[tuple, object] = {}
 
 
-def _get_env(env_cfg: EnvConfig):
-    e = _ENV_CACHE.get(env_cfg)
+def _get_env(env_cfg: EnvConfig, slot: int = 0):
+    """The worker's env of this configuration for lockstep slot ``slot`` (kept between chunks)."""
+    e = _ENV_CACHE.get((env_cfg, slot))
     if e is None:
-        e = _ENV_CACHE[env_cfg] = make_env(config=env_cfg)
+        e = _ENV_CACHE[(env_cfg, slot)] = make_env(config=env_cfg)
     return e
 
 
-def _run_task(env_cfg: EnvConfig, method: str, options: dict, index: int, seed: int, family: str,
-              record_dir: str | None) -> dict:
-    e = _get_env(env_cfg)
-    policy = make_policy(method, **options)
-    run_env = e
-    if record_dir:
-        name = f"{safe_name(method)}__{safe_name(e.unwrapped.feeder.name)}_K{env_cfg.n_crews}__{safe_name(family)}_{seed}"
-        target = inside(record_dir, name + ".jsonl")
-        run_env = RecordingEnv(e, target, label=method)
-        run_env.set_explainer(policy)
-    metrics = run_episode(run_env, policy, options={"scenario_seed": int(seed), "family": family}, seed=int(seed))
-    u = e.unwrapped
-    row = {"method": method, "feeder": u.feeder.name, "n_crews": env_cfg.n_crews, "family": family,
-           "seed": int(seed), "scenario": int(index), "fingerprint": u.scenario.fingerprint()}
-    row.update(metrics)
-    return row
-
-
 def _run_chunk(cfg: EvalConfig, env_cfg: EnvConfig, tasks: list) -> list[dict]:
-    rows = []
+    """The rows of ``tasks`` (in order), ``cfg.batch_envs`` episodes at a time in lockstep."""
+    jobs = []
     for m, i, s, f in tasks:
-        set_torch_threads(cfg.torch_threads)  # a learned policy may have loaded torch just now
-        rows.append(_run_task(env_cfg, m, cfg.options_for(m), i, s, f, cfg.record_dir))
+        policy = make_policy(m, **cfg.options_for(m))
+        jobs.append(EpisodeJob((m, f, s), policy, options={"scenario_seed": int(s), "family": f}, seed=int(s)))
+    set_torch_threads(cfg.torch_threads)  # a learned policy may have loaded torch just now
+    played: dict[int, object] = {}
+
+    def env_for(job: EpisodeJob, slot: int):
+        e = played[id(job)] = _get_env(env_cfg, slot)
+        if not cfg.record_dir:
+            return e
+        m, f, s = job.env
+        name = f"{safe_name(m)}__{safe_name(e.unwrapped.feeder.name)}_K{env_cfg.n_crews}__{safe_name(f)}_{s}"
+        rec = RecordingEnv(e, inside(cfg.record_dir, name + ".jsonl"), label=m)
+        rec.set_explainer(job.policy)
+        return rec
+
+    rows: list = [None] * len(tasks)
+    for j, metrics in run_episodes(jobs, n_envs=cfg.batch_envs, env_for=env_for):
+        m, i, s, f = tasks[j]
+        u = played.pop(id(jobs[j])).unwrapped  # its env still holds the episode: the next starts after this
+        rows[j] = {"method": m, "feeder": u.feeder.name, "n_crews": env_cfg.n_crews, "family": f, "seed": int(s),
+                   "scenario": int(i), "fingerprint": u.scenario.fingerprint()}
+        rows[j].update(metrics)
     return rows
 
 
-def _chunks(tasks: list, workers: int) -> list[list]:
-    # a few chunks per worker: balances load while keeping per-submit overhead small
-    size = max(1, min(25, math.ceil(len(tasks) / (4 * workers))))
-    return [tasks[i:i + size] for i in range(0, len(tasks), size)]
+def _chunks(tasks: list, workers: int, batch_envs: int, batched: set[str]) -> list[list]:
+    """Tasks in chunks of one method each: serially one task per chunk (rows stream as each ends), in
+    parallel a few chunks per worker (balances load while keeping per-submit overhead small); a
+    method in ``batched`` (a :class:`~marl_restore.policies.BatchPolicy`) gets at least ``batch_envs``
+    tasks per chunk, so that they run in lockstep."""
+    out = []
+    for m in dict.fromkeys(t[0] for t in tasks):
+        mine = [t for t in tasks if t[0] == m]
+        size = 1 if workers <= 1 else max(1, min(25, math.ceil(len(tasks) / (4 * workers))))
+        if m in batched:
+            size = max(size, batch_envs)
+        out += [mine[i:i + size] for i in range(0, len(mine), size)]
+    return out
 
 
 def _progress() -> Progress:
@@ -93,7 +106,7 @@ def _progress() -> Progress:
 def _config_key(cfg: EvalConfig) -> dict:
     """What must match for finished rows of an earlier run to count as this run's (not workers or output paths)."""
     d = asdict(cfg)
-    for k in ("workers", "record_dir", "torch_threads"):
+    for k in ("workers", "record_dir", "torch_threads", "batch_envs"):
         d.pop(k)
     d["methods"] = sorted(d["methods"])
     return json.loads(json.dumps(d, sort_keys=True, default=str))
@@ -172,7 +185,8 @@ def evaluate(cfg: EvalConfig, progress: bool = True, partial: str | Path | None 
     if cfg.record_dir:
         Path(cfg.record_dir).mkdir(parents=True, exist_ok=True)
     workers = min(cfg.workers, max(len(tasks), 1))
-    chunks = [[t] for t in tasks] if workers <= 1 else _chunks(tasks, workers)
+    batched = {m for m in cfg.methods if callable(getattr(policy_class(m), "act_batch", None))}
+    chunks = _chunks(tasks, workers, cfg.batch_envs, batched)
     modules = tuple(sorted({policy_module(m) for m in cfg.methods} - {""}))
     bar = _progress() if progress else None
     complete = False

@@ -51,7 +51,7 @@ class CentralCritic(nn.Module):
     @staticmethod
     def pool_stack(emb: dict[str, Tensor]) -> Tensor:
         """The mean embedding of each pooled node type, (B, len(POOLED_TYPES) * H)."""
-        return torch.cat([emb[t].mean(0) for t in POOLED_TYPES], -1)
+        return torch.cat([rows.mean0(emb[t]) for t in POOLED_TYPES], -1)
 
     def head(self, pooled: Tensor, global_x: Tensor, crew_self: Tensor, h: Tensor) -> Tensor:
         """The MLP on ``[pooled, global_x, crew_self, h]`` (row-stable) -> (B,)."""

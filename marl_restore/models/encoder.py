@@ -117,11 +117,6 @@ class HeteroEncoder(nn.Module):
 
 
 # ---------------------------------------------------------------------------------------------- stacked convs
-def _spmm(op: Tensor, x: Tensor) -> Tensor:
-    """(N_dst, N_src) sparse @ (N_src, B, H) -> (N_dst, B, H)."""
-    return torch.sparse.mm(op, x.reshape(x.shape[0], -1)).reshape(op.shape[0], *x.shape[1:])
-
-
 def _mean(et, x: Tensor, s: GraphStack) -> Tensor:
     """Mean over in-neighbours along ``et`` of source features ``x`` (N_src, B, F) -> (N_dst, B, F)."""
     if et == CREW_EDGES[0]:  # crew -> its road node: mean over the crews at each road node
@@ -132,7 +127,7 @@ def _mean(et, x: Tensor, s: GraphStack) -> Tensor:
         return (total / count[:, None]).reshape(-1, s.num_graphs, x.shape[-1])
     if et == CREW_EDGES[1]:  # road node -> each crew on it: exactly one neighbour
         return x.reshape(-1, x.shape[-1])[s.crew_road_rows()].reshape(s.n_crews, s.num_graphs, x.shape[-1])
-    return _spmm(s.topology.mean_matrix(et, x.device), x)
+    return rows.spmm(s.topology.mean_matrix(et, x.device), x)
 
 
 def _plain_sage(conv: nn.Module) -> bool:
@@ -171,7 +166,7 @@ def _gine_stack(conv: GINEConv, et, h: dict, s: GraphStack) -> Tensor:
     half = rows.linear(s.segment_attr, conv.lin.weight, conv.lin.bias)  # (n_segments, B, H); both directions share it
     src = s.topology.edges[et][0]
     msg = torch.relu(x_src[src] + torch.cat([half, half], 0))
-    out = _spmm(s.topology.sum_matrix(et, msg.device), msg)
+    out = rows.spmm(s.topology.sum_matrix(et, msg.device), msg)
     out = out + (1 + conv.eps) * x_dst
     return rows.mlp(conv.nn, out)
 

@@ -7,8 +7,9 @@ Batched inference (several decisions in one forward) would then give a decision 
 than the same decision alone, and a greedy action on a near-tie could depend on which other
 decisions shared its batch. These helpers pad small row counts to :data:`MIN_ROWS` and compute
 single-column outputs as a multiply-and-sum, so a decision's result does not depend on its batch
-(``tests/models/test_stack.py`` checks it bit for bit). Padding costs nothing that matters: it
-only happens when there are fewer than :data:`MIN_ROWS` rows.
+(``tests/models/test_stack.py`` checks it bit for bit). Likewise for sparse-dense products with
+few columns and for sums over the node dimension. Padding costs nothing that matters: it only
+happens when there are fewer than :data:`MIN_ROWS` rows (:data:`MIN_COLS` columns).
 """
 
 from __future__ import annotations
@@ -17,10 +18,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["MIN_ROWS", "linear", "mlp", "gru_cell"]
+__all__ = ["MIN_ROWS", "MIN_COLS", "linear", "mlp", "gru_cell", "spmm", "mean0"]
 
 #: row counts below this are padded with zero rows (the GEMM takes its large-M path from here on)
 MIN_ROWS = 16
+#: a sparse-dense product's dense operand is padded to at least this many columns (below about 32
+#: MKL's sparse kernel sums in another order)
+MIN_COLS = 64
 
 
 def _pad_rows(x: Tensor) -> Tensor:
@@ -50,6 +54,21 @@ def mlp(seq: nn.Sequential, x: Tensor) -> Tensor:
         else:
             raise TypeError(f"rows.mlp: {type(m).__name__} is not Linear or ReLU")
     return x
+
+
+def spmm(op: Tensor, x: Tensor) -> Tensor:
+    """``op @ x`` for a sparse (N_dst, N_src) ``op`` and ``x`` (N_src, ...) (trailing dims flattened), row-stable."""
+    x2 = x.reshape(x.shape[0], -1)
+    n = x2.shape[1]
+    if n < MIN_COLS:
+        x2 = torch.cat([x2, x2.new_zeros(x2.shape[0], MIN_COLS - n)], 1)
+    return torch.sparse.mm(op, x2)[:, :n].reshape(op.shape[0], *x.shape[1:])
+
+
+def mean0(x: Tensor) -> Tensor:
+    """The mean over dim 0, summed strictly in order (``sum(0)``'s vectorised order depends on the
+    other dims' sizes)."""
+    return x.cumsum(0)[-1] / x.shape[0]
 
 
 def gru_cell(cell: nn.GRUCell, x: Tensor, h: Tensor) -> Tensor:

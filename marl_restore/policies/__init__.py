@@ -14,11 +14,11 @@ from .episode import METRIC, METRICS, TIMING_METRICS, EpisodeJob, Metric, run_ep
 from .heuristics import GreedyValuePolicy, SwitchGreedyPolicy, TravelAwarePolicy, switch_rate, value_rate
 from .pretrained import pretrained_path, shipped_feeders
 from .protocol import (BatchPolicy, HoldPolicy, Policy, RandomPolicy, available_policies, env_info, make_policy,
-                       policy_module, register)
+                       policy_class, policy_module, register)
 
 __all__ = ["BatchPolicy", "EpisodeJob", "GreedyValuePolicy", "HoldPolicy", "LearnedPolicy", "METRIC", "METRICS", "Metric", "Policy", "RandomPolicy",
            "SwitchGreedyPolicy", "TIMING_METRICS", "TravelAwarePolicy", "available_policies", "env_info", "make_policy",
-           "policy_module", "pretrained_path", "register", "run_episode", "run_episodes", "shipped_feeders", "switch_rate", "timing_summary", "value_rate"]
+           "policy_class", "policy_module", "pretrained_path", "register", "run_episode", "run_episodes", "shipped_feeders", "switch_rate", "timing_summary", "value_rate"]
 
 _LAZY = {"LearnedPolicy": "learned"}
 

@@ -48,6 +48,28 @@ def forward_groups(net: RestorationPolicyNet, builders: list[GraphBuilder], obse
     return out
 
 
+_LOADED: dict = {}
+
+
+def _loaded(path: Path) -> tuple[RestorationPolicyNet, float, float, float]:
+    """The network and value statistics of a checkpoint, loaded once per process and file version:
+    the policies of one checkpoint share one network, so that they can act in one batched forward."""
+    if not path.is_file():
+        load_checkpoint(path)  # raises, saying why
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _LOADED:
+        ck = load_checkpoint(path)
+        net = model_from_checkpoint(ck, path).eval()
+        extra = ck.get("extra", {})
+        vn = extra.get("value_norm", {})
+        if len(_LOADED) >= 8:
+            _LOADED.pop(next(iter(_LOADED)))
+        _LOADED[key] = (net, float(vn.get("mean", 0.0)), float(np.sqrt(max(float(vn.get("var", 1.0)), 1e-8))),
+                        float(extra.get("reward_scale", 1.0)))
+    return _LOADED[key]
+
+
 class _Forward(NamedTuple):
     """One forward pass for one decision (kept until the next one)."""
 
@@ -93,13 +115,7 @@ class LearnedPolicy:
             self._load(Path(checkpoint))
 
     def _load(self, path: Path) -> None:
-        ck = load_checkpoint(path)
-        self.net = model_from_checkpoint(ck, path).eval()
-        extra = ck.get("extra", {})
-        vn = extra.get("value_norm", {})
-        self.value_mean = float(vn.get("mean", 0.0))
-        self.value_std = float(np.sqrt(max(float(vn.get("var", 1.0)), 1e-8)))
-        self.reward_scale = float(extra.get("reward_scale", 1.0))
+        self.net, self.value_mean, self.value_std, self.reward_scale = _loaded(path)
         self.loaded_from = path
 
     def reset(self, env_info: dict, seed: int | None = None) -> None:

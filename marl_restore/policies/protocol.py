@@ -11,7 +11,7 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Policy", "BatchPolicy", "register", "make_policy", "available_policies", "env_info", "policy_module",
+__all__ = ["Policy", "BatchPolicy", "register", "make_policy", "policy_class", "available_policies", "env_info", "policy_module",
            "RandomPolicy", "HoldPolicy"]
 
 
@@ -75,13 +75,18 @@ def policy_module(name: str) -> str:
     return getattr(cls, "__module__", "") if cls is not None else ""
 
 
-def make_policy(name: str, **kwargs) -> Policy:
-    """A new policy by registered name; ``kwargs`` go to its constructor."""
+def policy_class(name: str) -> type:
+    """The class registered as ``name`` (importing its module on first use)."""
     if name not in _REGISTRY and name in _LAZY:
         importlib.import_module(_LAZY[name])  # registers it (loads torch)
     if name not in _REGISTRY:
         raise ValueError(f"unknown method {name!r}; available: {', '.join(available_policies())}")
-    return _REGISTRY[name](**kwargs)
+    return _REGISTRY[name]
+
+
+def make_policy(name: str, **kwargs) -> Policy:
+    """A new policy by registered name; ``kwargs`` go to its constructor."""
+    return policy_class(name)(**kwargs)
 
 
 def env_info(env) -> dict:

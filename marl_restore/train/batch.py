@@ -25,10 +25,14 @@ from ..models.graph import OBS_BLOCKS, GraphBuilder, builder_for
 from ..models.policy_net import RestorationPolicyNet
 from .gae import compute_gae
 
-__all__ = ["DecisionGroup", "RolloutBatch", "build_batch", "evaluate_chunks", "BLOCK_KEYS"]
+__all__ = ["DecisionGroup", "RolloutBatch", "build_batch", "evaluate_chunks", "BLOCK_KEYS", "ENCODE_BYTES"]
 
 #: the per-decision observation arrays a trajectory carries (``trajectory["blocks"][key]``, (T, ...))
 BLOCK_KEYS = OBS_BLOCKS + ("action_mask",)
+#: the encoder runs on at most this many bytes per intermediate tensor (graphs per pass chosen so):
+#: glibc serves blocks under 32 MB from its heap once freed ones were that large, while larger ones
+#: are fresh ``mmap`` s whose pages fault in again at every use -- several times slower on a VM
+ENCODE_BYTES = 16 * 2**20
 
 
 @dataclass
@@ -127,6 +131,13 @@ def build_batch(results: list[dict], cfg, vnorm, graph_edges) -> RolloutBatch:
         values_real=np.concatenate(vreal) if vreal else np.zeros(0), chunks=chunks)
 
 
+def _graphs_per_pass(grp: DecisionGroup, net: RestorationPolicyNet) -> int:
+    """Graphs per encoder pass so that its largest tensor, about (3 n_components or 2 n_segments) x H
+    floats per graph, stays under :data:`ENCODE_BYTES`."""
+    rows = max(3 * grp.blocks["component"].shape[1], 2 * grp.blocks["road_edge"].shape[1], 1)
+    return max(1, ENCODE_BYTES // (rows * net.hidden * 4))
+
+
 def evaluate_chunks(net: RestorationPolicyNet, batch: RolloutBatch, chunk_ids, actions: torch.Tensor,
                     temperature: float = 1.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Re-run the policy over chunks from their stored start states (encode once, scan the GRU, heads once).
@@ -147,12 +158,14 @@ def evaluate_chunks(net: RestorationPolicyNet, batch: RolloutBatch, chunk_ids, a
     # 1. the encoder, once per decision group (a feeder and crew count)
     order, encs, xs = [], [], []
     for g in np.unique(groups):
-        sel = np.flatnonzero(groups == g)
         grp = batch.groups[int(g)]
-        rows = batch.row[dec[sel]]
-        stack = grp.builder.stack_arrays({b: grp.blocks[b][rows] for b in BLOCK_KEYS}, grp.agent[rows])
-        enc = net.encode(stack.to(device) if device.type != "cpu" else stack)
-        order.append(sel), encs.append(enc), xs.append(enc.memory_input)
+        sel_g = np.flatnonzero(groups == g)
+        for i in range(0, len(sel_g), _graphs_per_pass(grp, net)):
+            sel = sel_g[i:i + _graphs_per_pass(grp, net)]
+            rows = batch.row[dec[sel]]
+            stack = grp.builder.stack_arrays({b: grp.blocks[b][rows] for b in BLOCK_KEYS}, grp.agent[rows])
+            enc = net.encode(stack.to(device) if device.type != "cpu" else stack)
+            order.append(sel), encs.append(enc), xs.append(enc.memory_input)
     # 2. the GRU over the chunks, time-major (padding steps at a chunk's end never feed a real one)
     order_all = np.concatenate(order)
     x = torch.cat(xs)

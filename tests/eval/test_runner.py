@@ -148,3 +148,15 @@ def test_interrupted_run_resumes_to_the_same_frame(tiny_df, tmp_path, monkeypatc
         evaluate(TINY, progress=False, partial=partial)
     with pytest.raises(ValueError, match="another configuration"):
         evaluate(replace(TINY, n_scenarios=3), progress=False, partial=partial, resume=True)
+
+
+def test_learned_policy_in_lockstep_gives_the_serial_frame(tmp_path):
+    """mappo played 4 episodes at a time (one batched forward per step) = one at a time, recorded too."""
+    cfg = replace(TINY, methods=("mappo", "hold"), n_scenarios=5, horizon_h=24.0, batch_envs=1)
+    serial = evaluate(cfg, progress=False)
+    batched = evaluate(replace(cfg, batch_envs=4, record_dir=str(tmp_path / "rec")), progress=False)
+    pd.testing.assert_frame_equal(_det(batched), _det(serial))
+    assert len(list((tmp_path / "rec").glob("mappo__*.jsonl"))) == 5
+    assert (serial["runtime_ms_per_decision"] > 0).all()
+    with pytest.raises(ValueError, match="batch_envs"):
+        replace(cfg, batch_envs=0).validate()

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from marl_restore.envs import EnvConfig, env
-from marl_restore.policies import METRIC, METRICS, TIMING_METRICS, env_info, make_policy, run_episode, timing_summary
+from marl_restore.policies import (METRIC, METRICS, TIMING_METRICS, EpisodeJob, env_info, make_policy, run_episode,
+                                   run_episodes, timing_summary)
 from marl_restore.policies import episode as episode_mod
 from marl_restore.sim import SimConfig
 
@@ -132,3 +133,69 @@ def test_an_episode_over_at_reset(e):
     assert len(masks) == 1 and np.flatnonzero(masks[0]).tolist() == [hold]
     assert out["decisions"] == 0 and out["terminated"] is True and out["truncated"] is False
     assert out["ens_mwh"] == 0.0 and out["hours"] == 0.0
+
+
+# ---------------------------------------------------------------- lockstep episodes (run_episodes)
+def _envs(n):
+    cfg = EnvConfig(feeder="ieee13", family="hurricane", sim=SimConfig(n_crews=2, horizon_h=24.0))
+    return [env(config=cfg) for _ in range(n)]
+
+
+def _det(m):
+    return {k: v for k, v in m.items() if k not in TIMING_METRICS}
+
+
+def test_lockstep_episodes_equal_episodes_played_alone():
+    seeds = [5, 6, 7, 8, 9]
+    alone = [run_episode(_envs(1)[0], make_policy("random", seed=s), options={"scenario_seed": s, "family": "hurricane"},
+                         seed=s) for s in seeds]
+    envs = _envs(3)
+    jobs = [EpisodeJob(None, make_policy("random", seed=s), options={"scenario_seed": s, "family": "hurricane"}, seed=s)
+            for s in seeds]
+    got = dict(run_episodes(jobs, n_envs=3, env_for=lambda job, slot: envs[slot]))
+    assert sorted(got) == list(range(5))
+    assert [_det(got[i]) for i in range(5)] == [_det(m) for m in alone]
+    # one env: jobs in order
+    order = [i for i, _ in run_episodes([EpisodeJob(e, make_policy("hold")) for e in _envs(3)])]
+    assert order == [0, 1, 2]
+
+
+class Batched(Recording):
+    """A BatchPolicy: act_batch must give what act gives; it records the batch sizes."""
+
+    batches: list = []
+
+    def batch_key(self):
+        return "k"
+
+    @classmethod
+    def act_batch(cls, policies, observations, agents):
+        cls.batches.append(len(policies))
+        return [p.act(o, a) for p, o, a in zip(policies, observations, agents)]
+
+
+def test_batch_policies_act_together_and_share_the_time(monkeypatch):
+    envs = _envs(3)
+    pols = [Batched(e) for e in envs]
+    jobs = [EpisodeJob(e, p, options={"scenario_seed": 10 + i, "family": "hurricane"}, seed=i)
+            for i, (e, p) in enumerate(zip(envs, pols))]
+    ticks = iter(np.arange(0.0, 1e6, 0.006))  # every batched call takes 6 ms
+    monkeypatch.setattr(episode_mod.time, "perf_counter", lambda: float(next(ticks)))
+    Batched.batches = []
+    got = dict(run_episodes(jobs, n_envs=3))
+    assert max(Batched.batches) == 3 and sum(Batched.batches) == sum(len(p.acts) for p in pols)
+    for i, m in got.items():
+        alone = run_episode(_envs(1)[0], Recording(envs[i]), options=jobs[i].options, seed=i)
+        assert _det(m) == _det(alone)
+        assert m["runtime_ms_per_decision"] <= 6.0 + 1e-9  # a shared call's 6 ms split over its decisions
+
+
+def test_running_episodes_may_not_share_an_env_or_a_policy():
+    e = _envs(1)[0]
+    with pytest.raises(ValueError, match="shares its env"):
+        list(run_episodes([EpisodeJob(e, make_policy("hold")), EpisodeJob(e, make_policy("hold"))], n_envs=2))
+    p = make_policy("hold")
+    with pytest.raises(ValueError, match="shares its policy"):
+        list(run_episodes([EpisodeJob(x, p) for x in _envs(2)], n_envs=2))
+    with pytest.raises(ValueError, match="n_envs"):
+        list(run_episodes([], n_envs=0))

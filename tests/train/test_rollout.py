@@ -51,3 +51,29 @@ def test_worker_process_matches_in_process(toy_feeder):
     for a, b in zip(local, remote):
         assert a["metrics"] == b["metrics"]
         np.testing.assert_array_equal(a["trajectories"][0]["action"], b["trajectories"][0]["action"])
+
+
+def test_lockstep_rollouts_do_not_depend_on_the_envs_per_worker(toy_feeder):
+    """Three episodes played one at a time or three in lockstep (one batched forward): the same bits."""
+    from dataclasses import replace
+
+    tasks = [EpisodeTask(toy_feeder, 2, "hurricane", 1_000_000 + i, 7 + i) for i in range(3)]
+    tasks.append(EpisodeTask(toy_feeder, 2, "hurricane", 1_000_009, 1, mode="greedy"))
+    one = RolloutPool(0).run(_net(), tasks, replace(CFG, rollout_envs=1))
+    three = RolloutPool(0).run(_net(), tasks, replace(CFG, rollout_envs=3))
+    for a, b in zip(one, three):
+        assert a["metrics"] == b["metrics"] and len(a["trajectories"]) == len(b["trajectories"])
+        for ta, tb in zip(a["trajectories"], b["trajectories"]):
+            for k in ("action", "logp", "value", "h_in", "reward", "dt_h", "done", "active", "expert"):
+                np.testing.assert_array_equal(ta[k], tb[k], err_msg=k)
+            for k in ta["blocks"]:
+                np.testing.assert_array_equal(ta["blocks"][k], tb["blocks"][k], err_msg=k)
+    assert one[-1]["trajectories"] == []  # greedy episodes record nothing
+
+
+def test_expert_labels_only_when_asked(toy_feeder):
+    labelled, unlabelled = (RolloutPool(0).run(_net(), [EpisodeTask(toy_feeder, 2, "hurricane", 1_000_003, 5, label=lab)],
+                                               CFG)[0] for lab in (True, False))
+    exp = np.concatenate([t["expert"] for t in labelled["trajectories"]])
+    assert (exp >= 0).all() and (np.concatenate([t["expert"] for t in unlabelled["trajectories"]]) == -1).all()
+    assert labelled["metrics"] == unlabelled["metrics"]  # labelling does not change the episode
