@@ -1,79 +1,178 @@
-"""Decision latency of the graph policy: graph build + forward + masked action, one thread.
+"""Decision latency of the graph policy, one thread: one decision alone, amortized inside ``eval``, and
+``simulate --policy mappo``.
 
-Collects observations from a random-policy rollout (default ieee123, K=18), then times each
-decision end to end (``GraphBuilder.build`` -> ``RestorationPolicyNet.act``) and prints p50 / p95
-in ms per decision, plus the build time alone.
+Each section runs in a child process per implementation, so that ``--old PATH`` (a checkout of an
+earlier version, e.g. a ``git worktree`` of the branch point) is measured side by side with this
+one in the same invocation; the load average is printed with each figure.
 
-    python benchmarks/bench_latency.py [--feeder ieee123] [--crews 18] [--n 300] [--conv sage gatv2]
+* ``single``: observations from a random-policy rollout (``--feeder``, ``--crews``); each decision
+  timed end to end -- graph build (``GraphBuilder.build``, or ``GraphBuilder.stack`` where the
+  library has it) + network forward (actor and critic) + masked greedy action -- with the shipped
+  checkpoint of the feeder (or a fresh network, ``--fresh``, for ``--conv gatv2``). p50 / p95 in
+  ms; where the library has it, also ``actor_only`` (``value=False``: the critic's part skipped,
+  as ``LearnedPolicy`` runs a decision unless ``explain()`` asks for the value).
+* ``eval``: ``evaluate()`` of the ``mappo`` method on ``--scenarios`` test scenarios, one worker,
+  ``--batch-envs`` episodes in lockstep where the library has it; the mean of the
+  ``runtime_ms_per_decision`` column (policy time per decision, batched calls shared equally).
+* ``simulate``: ``marl-restore simulate --policy mappo`` on the first scenarios' seeds: its
+  Runtime/decision line, against the ``eval`` figure of the same implementation.
+
+    taskset -c 0 python benchmarks/bench_latency.py --old /work/wt11-old single eval simulate
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import re
+import subprocess
+import sys
 import time
-
-import numpy as np
-import torch
-
-from marl_restore.envs import env
-from marl_restore.models import GraphBuilder, RestorationPolicyNet
+from pathlib import Path
 
 
-def collect(feeder: str, k: int, n: int, seed: int = 0):
-    e = env(feeder, k, "hurricane")
+def _single(args) -> dict:
+    import numpy as np
+    import torch
+
+    from marl_restore.envs import env
+    from marl_restore.models import GraphBuilder, RestorationPolicyNet
+    from marl_restore.models.checkpoint import load_model
+    from marl_restore.policies import pretrained_path
+
+    torch.set_num_threads(1)
+    e = env(args.feeder, args.crews, "hurricane")
     u = e.unwrapped
-    rng = np.random.default_rng(seed)
-    out, s = [], seed
+    rng = np.random.default_rng(0)
+    decisions, s = [], 0
     e.reset(seed=s)
-    while len(out) < n:
+    while len(decisions) < args.n:
         a = e.agent_selection
         if e.terminations[a] or e.truncations[a]:
             s += 1
             e.reset(seed=s)
             continue
         obs = e.observe(a)
-        out.append((obs, u.agent_index[a]))
+        decisions.append((obs, u.agent_index[a]))
         e.step(int(rng.choice(np.flatnonzero(obs["action_mask"]))))
-    return u.graph_edges(), out
+    builder = GraphBuilder(u.graph_edges(), args.crews)
+    stacked = hasattr(builder, "stack")
+    build = (lambda o, k: builder.stack([o], [k])) if stacked else builder.build
+    torch.manual_seed(0)
+    if args.fresh or pretrained_path(args.feeder) is None:
+        net = RestorationPolicyNet(conv=args.conv, heads=2 if args.conv == "gatv2" else 1).eval()
+    else:
+        net = load_model(pretrained_path(args.feeder))
+    h = net.initial_state(args.crews)
+    t_b, t_all = [], []
+    with torch.inference_mode():
+        for o, k in decisions[:20]:  # warm-up
+            net.act(build(o, k), h[k:k + 1], greedy=True)
+        for o, k in decisions:
+            t0 = time.perf_counter()
+            build(o, k)
+            t_b.append(time.perf_counter() - t0)
+        for o, k in decisions:
+            t0 = time.perf_counter()
+            a, _, _, hk = net.act(build(o, k), h[k:k + 1], greedy=True)
+            h[k] = hk[0]
+            t_all.append(time.perf_counter() - t0)
+            assert o["action_mask"][int(a)]
+        t_actor = []
+        if stacked:  # what LearnedPolicy runs: the critic's part only when explain() asks for the value
+            for o, k in decisions:
+                t0 = time.perf_counter()
+                a, _, _, hk = net.act(build(o, k), h[k:k + 1], greedy=True, value=False)
+                h[k] = hk[0]
+                t_actor.append(time.perf_counter() - t0)
+    t_b, t_all = np.array(t_b) * 1e3, np.array(t_all) * 1e3
+    out = {"path": "stack" if stacked else "heterodata", "build_p50_ms": float(np.median(t_b)),
+           "p50_ms": float(np.median(t_all)), "p95_ms": float(np.percentile(t_all, 95))}
+    if t_actor:
+        out.update(actor_only_p50_ms=float(np.median(t_actor) * 1e3), actor_only_p95_ms=float(np.percentile(t_actor, 95) * 1e3))
+    return out
+
+
+def _eval(args) -> dict:
+    import torch
+
+    from marl_restore.eval import EvalConfig, evaluate
+
+    torch.set_num_threads(1)
+    kw = dict(feeder=args.feeder, n_crews=args.crews, methods=("mappo",), family="mixed", n_scenarios=args.scenarios,
+              workers=1, horizon_h=args.horizon_h)
+    fields = EvalConfig.__dataclass_fields__
+    out = {}
+    for b in args.batch_envs if "batch_envs" in fields else [1]:
+        if "batch_envs" in fields:
+            kw["batch_envs"] = b
+        df = evaluate(EvalConfig(**kw), progress=False)
+        out[f"eval_ms_per_decision_b{b}"] = float((df["runtime_ms_per_decision"] * df["decisions"]).sum()
+                                                  / df["decisions"].sum())
+        out[f"decisions_b{b}"] = int(df["decisions"].sum())
+    return out
+
+
+def _simulate(args) -> dict:
+    from marl_restore.hazards import split_seeds as seeds_of
+
+    ms, n = [], []
+    for s in seeds_of("test", args.sim_episodes):
+        res = subprocess.run([sys.executable, "-c", "from marl_restore.cli import main; main()", "simulate",
+                              "--feeder", args.feeder, "--crews", str(args.crews), "--family", "hurricane",
+                              "--seed", str(int(s)), "--policy", "mappo", "--horizon-h", str(args.horizon_h)],
+                             capture_output=True, text=True, env=dict(os.environ, COLUMNS="200"))
+        if res.returncode:
+            raise RuntimeError(res.stderr[-2000:])
+        ms.append(float(re.search(r"Runtime/decision \(ms\)\s*[│|]?\s*([0-9.]+)", res.stdout).group(1)))
+        n.append(int(re.search(r"Decisions\s*[│|]?\s*([0-9]+)", res.stdout).group(1)))
+    return {"simulate_ms_per_decision": sum(m * k for m, k in zip(ms, n)) / sum(n), "simulate_decisions": sum(n)}
+
+
+SECTIONS = {"single": _single, "eval": _eval, "simulate": _simulate}
+
+
+def _child(path, argv):
+    env = dict(os.environ)
+    if path is not None:
+        env["PYTHONPATH"] = str(Path(path).resolve()) + os.pathsep + env.get("PYTHONPATH", "")
+    res = subprocess.run([sys.executable, __file__, "--child", *argv], env=env, capture_output=True, text=True)
+    if res.returncode:
+        raise RuntimeError(f"child {argv} (PYTHONPATH={path}) failed:\n{res.stderr[-3000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("sections", nargs="+", choices=tuple(SECTIONS))
+    p.add_argument("--old", help="checkout of the old code to run side by side (its folder holding marl_restore/)")
     p.add_argument("--feeder", default="ieee123")
     p.add_argument("--crews", type=int, default=18)
-    p.add_argument("--n", type=int, default=300)
-    p.add_argument("--hidden", type=int, default=64)
-    p.add_argument("--layers", type=int, default=2)
-    p.add_argument("--conv", nargs="+", default=["sage", "gatv2"])
+    p.add_argument("--n", type=int, default=300, help="single: decisions timed")
+    p.add_argument("--conv", default="sage")
+    p.add_argument("--fresh", action="store_true", help="single: a fresh network instead of the shipped checkpoint")
+    p.add_argument("--scenarios", type=int, default=8, help="eval: test scenarios")
+    p.add_argument("--batch-envs", type=int, nargs="+", default=[1, 8], help="eval: lockstep sizes (new code)")
+    p.add_argument("--sim-episodes", type=int, default=2, help="simulate: episodes")
+    p.add_argument("--horizon-h", type=float, default=168.0)
+    p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    torch.set_num_threads(1)
-    edges, decisions = collect(args.feeder, args.crews, args.n)
-    builder = GraphBuilder(edges, args.crews)
-    print(f"{args.feeder} K={args.crews}: {len(decisions)} decisions, torch {torch.__version__}, 1 thread")
-    t_b = []
-    for obs, k in decisions:
-        t0 = time.perf_counter()
-        builder.build(obs, k)
-        t_b.append(time.perf_counter() - t0)
-    t_b = np.array(t_b) * 1e3
-    print(f"  build only          p50 {np.percentile(t_b, 50):6.3f} ms  p95 {np.percentile(t_b, 95):6.3f} ms")
-    for conv in args.conv:
-        torch.manual_seed(0)
-        net = RestorationPolicyNet(hidden=args.hidden, layers=args.layers, conv=conv).eval()
-        h = net.initial_state(args.crews)
-        ts = []
-        with torch.inference_mode():
-            for i, (obs, k) in enumerate(decisions[:20]):  # warm-up
-                net.act(builder.build(obs, k), h[k:k + 1], greedy=True)
-            for obs, k in decisions:
-                t0 = time.perf_counter()
-                a, _, _, hk = net.act(builder.build(obs, k), h[k:k + 1], greedy=True)
-                h[k] = hk[0]
-                ts.append(time.perf_counter() - t0)
-                assert obs["action_mask"][int(a)]
-        ts = np.array(ts) * 1e3
-        print(f"  {conv:6s} build+act   p50 {np.percentile(ts, 50):6.3f} ms  p95 {np.percentile(ts, 95):6.3f} ms  "
-              f"({sum(p.numel() for p in net.parameters())} params)")
+    if args.child:
+        out = {}
+        for s in args.sections:
+            out.update(SECTIONS[s](args))
+        print(json.dumps(out))
+        return
+    sub = [*args.sections, "--feeder", args.feeder, "--crews", str(args.crews), "--n", str(args.n), "--conv", args.conv,
+           "--scenarios", str(args.scenarios), "--sim-episodes", str(args.sim_episodes), "--horizon-h",
+           str(args.horizon_h), "--batch-envs", *map(str, args.batch_envs)] + (["--fresh"] if args.fresh else [])
+    print(f"{args.feeder} K={args.crews}, horizon {args.horizon_h:g} h, 1 torch thread")
+    for name, path in ([("old", args.old)] if args.old else []) + [("new", None)]:
+        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+        res = _child(path, sub)
+        print(f"  {name:4s} (load {load}): " + "  ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
+                                                       for k, v in res.items()), flush=True)
 
 
 if __name__ == "__main__":

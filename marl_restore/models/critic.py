@@ -44,13 +44,10 @@ class CentralCritic(nn.Module):
         pooled = [global_mean_pool(emb[t], batch[t], size=B) for t in POOLED_TYPES]
         return self.mlp(torch.cat(pooled + [global_x, crew_self, h], -1)).squeeze(-1)
 
-    def forward_stack(self, emb: dict[str, Tensor], global_x: Tensor, crew_self: Tensor, h: Tensor) -> Tensor:
-        """Stacked form: ``emb`` {t: (N_t, B, H)} -> (B,)."""
-        return self.head(self.pool_stack(emb), global_x, crew_self, h)
-
     @staticmethod
     def pool_stack(emb: dict[str, Tensor]) -> Tensor:
-        """The mean embedding of each pooled node type, (B, len(POOLED_TYPES) * H)."""
+        """Stacked form of the pooling: ``emb`` {t: (N_t, B, H)} -> the mean embedding of each pooled
+        node type, (B, len(POOLED_TYPES) * H)."""
         return torch.cat([rows.mean0(emb[t]) for t in POOLED_TYPES], -1)
 
     def head(self, pooled: Tensor, global_x: Tensor, crew_self: Tensor, h: Tensor) -> Tensor:

@@ -4,6 +4,7 @@ or a fixed-topology :class:`~.graph.GraphStack`)."""
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 from torch_geometric.nn import GATv2Conv, GINEConv, HeteroConv, SAGEConv
 
@@ -97,20 +98,74 @@ class HeteroEncoder(nn.Module):
             h = {t: norms[t](h[t] + torch.relu(out[t])) if t in out else h[t] for t in self.node_types}
         return h
 
-    def forward_stack(self, s: GraphStack) -> dict[str, Tensor]:
+    def forward_stack(self, s: GraphStack, last: tuple[str, ...] | None = None) -> tuple[dict, dict]:
         """Node embeddings {t: (N_t, B, H)} of a :class:`~.graph.GraphStack` (same math as :meth:`forward`).
 
         Per destination type, the SAGE convolutions into it are one GEMM: ``[mean_1(x), ..., x_dst]
         @ [W_1; ...; W_root] + sum of biases`` equals HeteroConv's sum of ``lin_l(mean) + lin_r(x_dst)``.
+
+        Args:
+            last: the node types the last round updates (default all); the others keep the previous
+                round's embeddings until :meth:`finish_stack` (the actor needs only component and
+                crew embeddings, the critic all of them).
+
+        Returns:
+            The embeddings, and the last round's input (for :meth:`finish_stack`).
         """
-        h = {t: torch.relu(rows.linear(s.x[t], self.inp[t].weight, self.inp[t].bias)) for t in self.node_types}
+        plan = self._stack_plan()
+        h = {t: torch.relu(rows.linear(s.x[t], w, b)) for t, w, b in plan["inp"]}
+        prev = h
+        for i, layer in enumerate(plan["layers"]):
+            prev = h
+            types = last if last is not None and i == len(plan["layers"]) - 1 else None
+            h = self._round(layer, h, s, types)
+        return h, prev
+
+    def finish_stack(self, s: GraphStack, h: dict, prev: dict, types: tuple[str, ...]) -> dict:
+        """``h`` of a :meth:`forward_stack` with ``last`` given, with the last round of ``types`` done too."""
+        done = self._round(self._stack_plan()["layers"][-1], prev, s, types)
+        return {t: done[t] if t in types else h[t] for t in self.node_types}
+
+    def _round(self, layer: dict, h: dict, s: GraphStack, types) -> dict:
+        """One message-passing round (of the destination types ``types``; None: all)."""
+        out = {dst: _into_stack(d, h, s) for dst, d in layer["into"].items() if types is None or dst in types}
+        return {t: F.layer_norm(h[t] + torch.relu(out[t]), (self.hidden,), *layer["norm"][t]) if t in out else h[t]
+                for t in self.node_types}
+
+    def _apply(self, fn, *args, **kwargs):
+        self.__dict__.pop("_plan", None)  # parameters may be new objects after a move
+        return super()._apply(fn, *args, **kwargs)
+
+    def _stack_plan(self) -> dict:
+        """The stacked forward's program, built once: the parameters it reads (plain tensors, no module
+        lookups per call) and, per layer and destination type, the SAGE means fused into one GEMM
+        and the other convolutions."""
+        plan = self.__dict__.get("_plan")
+        if plan is not None:
+            return plan
+        plan = {"inp": [(t, self.inp[t].weight, self.inp[t].bias) for t in self.node_types], "layers": []}
         for hc, norms in zip(self.convs, self.norms):
-            into: dict[str, list] = {}
+            into: dict[str, _Into] = {}
             for et, conv in hc.convs.items():
-                into.setdefault(et[2], []).append((tuple(et), conv))
-            out = {t: _into_stack(t, convs, h, s) for t, convs in into.items()}
-            h = {t: norms[t](h[t] + torch.relu(out[t])) if t in out else h[t] for t in self.node_types}
-        return h
+                d = into.setdefault(et[2], _Into(et[2]))
+                et = tuple(et)
+                if _plain_sage(conv):
+                    d.means.append((et, conv.root_weight))
+                    d.weights.append(conv.lin_l.weight)
+                    d.biases.append(conv.lin_l.bias)
+                    if conv.root_weight:
+                        d.weights.append(conv.lin_r.weight)
+                elif isinstance(conv, GINEConv) and et in EDGE_ATTR_TYPES and conv.lin is not None:
+                    layers = [(m.weight, m.bias) if isinstance(m, nn.Linear) else None for m in conv.nn]
+                    if not all(isinstance(m, (nn.Linear, nn.ReLU)) for m in conv.nn):
+                        d.others.append(("generic", et, conv))
+                    else:
+                        d.others.append(("gine", et, (conv.lin.weight, conv.lin.bias, conv.eps, layers)))
+                else:
+                    d.others.append(("generic", et, conv))
+            plan["layers"].append({"into": into, "norm": {t: (n.weight, n.bias, n.eps) for t, n in norms.items()}})
+        self.__dict__["_plan"] = plan
+        return plan
 
     def __repr__(self) -> str:
         return f"{self.__class__.__name__}(hidden={self.hidden}, layers={self.layers}, conv={self.conv!r})"
@@ -120,10 +175,8 @@ class HeteroEncoder(nn.Module):
 def _mean(et, x: Tensor, s: GraphStack) -> Tensor:
     """Mean over in-neighbours along ``et`` of source features ``x`` (N_src, B, F) -> (N_dst, B, F)."""
     if et == CREW_EDGES[0]:  # crew -> its road node: mean over the crews at each road node
-        rows_ = s.crew_road_rows()
-        n = s.topology.n_nodes["road"] * s.num_graphs
-        total = x.new_zeros(n, x.shape[-1]).index_add(0, rows_, x.reshape(-1, x.shape[-1]))
-        count = torch.bincount(rows_, minlength=n).clamp(min=1).to(x.dtype)
+        rows_, count = s.crew_road_rows(), s.crews_per_road_row()
+        total = x.new_zeros(count.shape[0], x.shape[-1]).index_add(0, rows_, x.reshape(-1, x.shape[-1]))
         return (total / count[:, None]).reshape(-1, s.num_graphs, x.shape[-1])
     if et == CREW_EDGES[1]:  # road node -> each crew on it: exactly one neighbour
         return x.reshape(-1, x.shape[-1])[s.crew_road_rows()].reshape(s.n_crews, s.num_graphs, x.shape[-1])
@@ -135,40 +188,59 @@ def _plain_sage(conv: nn.Module) -> bool:
             and conv.lin_l.bias is not None and (not conv.root_weight or conv.lin_r.bias is None))
 
 
-def _into_stack(dst: str, convs: list, h: dict, s: GraphStack) -> Tensor:
-    """The sum over the edge types into ``dst`` of their convolutions' outputs (N_dst, B, H)."""
-    feats, weights, bias, parts = [], [], None, []
-    for et, conv in convs:
-        if _plain_sage(conv):
+class _Into:
+    """The convolutions into one node type of one layer: SAGE means (one fused GEMM) and the others."""
+
+    def __init__(self, dst: str):
+        self.dst = dst
+        self.means: list = []  # (edge type, root weight?)
+        self.weights: list = []  # [W_1, (W_root), W_2, ...] in the order of the GEMM's input blocks
+        self.biases: list = []
+        self.others: list = []  # ("gine" | "generic", edge type, parameters or module)
+        self._cache: tuple | None = None
+
+    def fused(self) -> tuple[Tensor, Tensor]:
+        """The GEMM's weight (H, k H) and summed bias; kept while no gradient is taken and no
+        parameter changed (their version counters), i.e. during inference."""
+        grad = torch.is_grad_enabled()
+        key = tuple(p._version for p in self.weights + self.biases)
+        if not grad and self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        w = torch.cat(self.weights, 1) if len(self.weights) > 1 else self.weights[0]
+        b = self.biases[0]
+        for x in self.biases[1:]:
+            b = b + x
+        if not grad:
+            self._cache = (key, (w, b))
+        return w, b
+
+
+def _into_stack(d: _Into, h: dict, s: GraphStack) -> Tensor:
+    """The sum over the edge types into ``d.dst`` of their convolutions' outputs (N_dst, B, H)."""
+    out = None
+    if d.means:
+        feats = []
+        for et, root in d.means:
             feats.append(_mean(et, h[et[0]], s))
-            weights.append(conv.lin_l.weight)
-            bias = conv.lin_l.bias if bias is None else bias + conv.lin_l.bias
-            if conv.root_weight:
-                feats.append(h[dst])
-                weights.append(conv.lin_r.weight)
-        elif isinstance(conv, GINEConv):
-            parts.append(_gine_stack(conv, et, h, s))
-        else:
-            parts.append(_generic_stack(conv, et, h, s))
-    if feats:
-        parts.insert(0, rows.linear(torch.cat(feats, -1) if len(feats) > 1 else feats[0],
-                                    torch.cat(weights, 1) if len(weights) > 1 else weights[0], bias))
-    out = parts[0]
-    for p in parts[1:]:
-        out = out + p
+            if root:
+                feats.append(h[d.dst])
+        out = rows.linear(torch.cat(feats, -1) if len(feats) > 1 else feats[0], *d.fused())
+    for kind, et, p in d.others:
+        y = _gine_stack(p, et, h, s) if kind == "gine" else _generic_stack(p, et, h, s)
+        out = y if out is None else out + y
     return out
 
 
-def _gine_stack(conv: GINEConv, et, h: dict, s: GraphStack) -> Tensor:
-    if et not in EDGE_ATTR_TYPES or conv.lin is None or et in CREW_EDGES:
-        return _generic_stack(conv, et, h, s)
-    x_src, x_dst = h[et[0]], h[et[2]]
-    half = rows.linear(s.segment_attr, conv.lin.weight, conv.lin.bias)  # (n_segments, B, H); both directions share it
-    src = s.topology.edges[et][0]
-    msg = torch.relu(x_src[src] + torch.cat([half, half], 0))
+def _gine_stack(params, et, h: dict, s: GraphStack) -> Tensor:
+    """GINE on road segments: ``nn((1 + eps) x_i + sum_j relu(x_j + lin(e_ji)))``."""
+    lin_w, lin_b, eps, layers = params
+    half = rows.linear(s.segment_attr, lin_w, lin_b)  # (n_segments, B, H); both directions share it
+    msg = torch.relu(h[et[0]][s.topology.edges[et][0]] + torch.cat([half, half], 0))
     out = rows.spmm(s.topology.sum_matrix(et, msg.device), msg)
-    out = out + (1 + conv.eps) * x_dst
-    return rows.mlp(conv.nn, out)
+    x = torch.addcmul(out, h[et[2]], 1 + eps)
+    for layer in layers:
+        x = torch.relu(x) if layer is None else rows.linear(x, *layer)
+    return x
 
 
 def _flat_crew_edges(et, s: GraphStack) -> Tensor:

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import hashlib
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -138,7 +138,10 @@ class Topology:
         with warnings.catch_warnings():  # torch calls its CSR support "beta"; the products used here are stable
             warnings.simplefilter("ignore", UserWarning)
             coo = torch.sparse_coo_tensor(torch.stack([rows, cols]), values, shape, check_invariants=True)
-            return coo.coalesce().to_sparse_csr()
+            csr = coo.coalesce().to_sparse_csr()
+            # int32 indices: the CPU kernel (MKL) takes them as they are instead of converting at every product
+            return torch.sparse_csr_tensor(csr.crow_indices().to(torch.int32), csr.col_indices().to(torch.int32),
+                                           csr.values(), shape, check_invariants=True)
 
     def _op(self, key, device, make):
         full = key + (str(device),)
@@ -199,6 +202,7 @@ class GraphStack:
     self_index: Tensor
     global_x: Tensor
     action_mask: Tensor
+    _memo: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def num_graphs(self) -> int:
@@ -211,8 +215,19 @@ class GraphStack:
     def crew_road_rows(self) -> Tensor:
         """(K * B,) row ``crew_node[k, b] * B + b`` of each crew's road node in the node-major
         flattened road features (crew k of graph b is row ``k * B + b`` of the crew features)."""
-        B = self.num_graphs
-        return (self.crew_node * B + torch.arange(B, device=self.crew_node.device)).reshape(-1)
+        r = self._memo.get("rows")
+        if r is None:
+            B = self.num_graphs
+            r = self._memo["rows"] = (self.crew_node * B + torch.arange(B, device=self.crew_node.device)).reshape(-1)
+        return r
+
+    def crews_per_road_row(self) -> Tensor:
+        """(N_road * B,) float32 crews at each road node of each graph, at least 1 (the mean's divisor)."""
+        c = self._memo.get("count")
+        if c is None:
+            n = self.topology.n_nodes["road"] * self.num_graphs
+            c = self._memo["count"] = torch.bincount(self.crew_road_rows(), minlength=n).clamp(min=1).to(torch.float32)
+        return c
 
     def to(self, device) -> "GraphStack":
         """A copy on ``device`` (the topology builds its operators per device on first use)."""

@@ -22,7 +22,10 @@ from .encoder import HeteroEncoder
 from .graph import GLOBAL_DIM, SWITCH_EDGE, GraphStack, node_batch, node_counts
 from .memory import CrewMemory
 
-__all__ = ["Encoding", "PolicyOutput", "RestorationPolicyNet"]
+__all__ = ["Encoding", "PolicyOutput", "RestorationPolicyNet", "ACTOR_TYPES"]
+
+#: the node types whose final embeddings the actor reads (the critic pools every type)
+ACTOR_TYPES = ("component", "crew")
 
 
 class PolicyOutput(NamedTuple):
@@ -42,6 +45,8 @@ class Encoding(NamedTuple):
     ``comp_emb`` (N_c, B, H), ``comp_x`` (N_c, B, NODE_DIMS["component"]), ``switch_emb`` (S, B, H),
     ``switch_x`` (S, B, SWITCH_DIM), ``crew_self`` (B, H) the acting crew's embedding, ``global_x``
     (B, GLOBAL_DIM), ``pooled`` (B, 4H) the critic's mean embeddings, ``mask`` (B, n_actions) bool.
+    An actor-only encoding (``encode(s, value=False)``) has ``pooled`` None and keeps in ``rest``
+    what :meth:`RestorationPolicyNet.value_of` needs to finish it.
     """
 
     comp_emb: Tensor
@@ -50,8 +55,9 @@ class Encoding(NamedTuple):
     switch_x: Tensor
     crew_self: Tensor
     global_x: Tensor
-    pooled: Tensor
+    pooled: Tensor | None
     mask: Tensor
+    rest: tuple | None = None
 
     @property
     def memory_input(self) -> Tensor:
@@ -109,37 +115,51 @@ class RestorationPolicyNet(nn.Module):
         return self.encoder(data.x_dict, data.edge_index_dict, data.edge_attr_dict)
 
     # ------------------------------------------------------------------ fixed-topology stacks
-    def encode(self, s: GraphStack) -> Encoding:
-        """Everything of a forward pass over ``s`` that does not depend on the GRU state."""
-        emb = self.encoder.forward_stack(s)
+    def encode(self, s: GraphStack, value: bool = True) -> Encoding:
+        """Everything of a forward pass over ``s`` that does not depend on the GRU state; without
+        ``value``, only what the actor needs (the critic's part is left for :meth:`value_of`)."""
+        emb, prev = self.encoder.forward_stack(s, None if value else ACTOR_TYPES)
         B = s.num_graphs
         crew_self = emb["crew"][s.self_index, torch.arange(B, device=s.self_index.device)]
         sw_comp = s.topology.switch_comp.to(s.self_index.device)
         return Encoding(emb["component"], s.x["component"], emb["component"][sw_comp], s.switch_x, crew_self,
-                        s.global_x, self.critic.pool_stack(emb), s.action_mask)
+                        s.global_x, self.critic.pool_stack(emb) if value else None, s.action_mask,
+                        None if value else (s, emb, prev))
+
+    def value_of(self, enc: Encoding, new_h: Tensor) -> Tensor:
+        """The critic's values (B,) of an encoding (finishing an actor-only one: the last round of the
+        node types the actor does not read, then the pooling)."""
+        pooled = enc.pooled
+        if pooled is None:
+            s, emb, prev = enc.rest
+            missing = tuple(t for t in self.encoder.node_types if t not in ACTOR_TYPES)
+            pooled = self.critic.pool_stack(self.encoder.finish_stack(s, emb, prev, missing))
+        return self.critic.head(pooled, enc.global_x, enc.crew_self, new_h)
 
     def step_memory(self, x: Tensor, h: Tensor) -> Tensor:
         """One GRU step (row-stable): ``x`` (B, H + GLOBAL_DIM), ``h`` (B, G) -> (B, G)."""
         return rows.gru_cell(self.memory.cell, x, h)
 
-    def decode(self, enc: Encoding, new_h: Tensor) -> tuple[Tensor, Tensor]:
-        """Actor logits (B, n_actions) (raw; mask with ``enc.mask``) and critic values (B,) given the
-        new GRU states ``new_h`` (B, G)."""
+    def decode(self, enc: Encoding, new_h: Tensor) -> tuple[Tensor, Tensor | None]:
+        """Actor logits (B, n_actions) (raw; mask with ``enc.mask``) and critic values (B,) (None for
+        an actor-only encoding) given the new GRU states ``new_h`` (B, G)."""
         ctx = torch.cat([enc.crew_self, new_h], -1)
         logits = self.actor.forward_stack(ctx, enc.comp_emb, enc.comp_x, enc.switch_emb, enc.switch_x)
-        return logits, self.critic.head(enc.pooled, enc.global_x, enc.crew_self, new_h)
+        value = self.critic.head(enc.pooled, enc.global_x, enc.crew_self, new_h) if enc.pooled is not None else None
+        return logits, value
 
-    def _forward_stack(self, s: GraphStack, h: Tensor) -> PolicyOutput:
-        enc = self.encode(s)
+    def _forward_stack(self, s: GraphStack, h: Tensor, value: bool = True) -> PolicyOutput:
+        enc = self.encode(s, value)
         new_h = self.step_memory(enc.memory_input, h)
         logits, value = self.decode(enc, new_h)
         B, A = logits.shape
         return PolicyOutput(logits, enc.mask, torch.full((B,), A, dtype=torch.long), value, new_h)
 
     # ------------------------------------------------------------------ forward
-    def forward(self, data: HeteroData | Batch | GraphStack, h: Tensor) -> PolicyOutput:
+    def forward(self, data: HeteroData | Batch | GraphStack, h: Tensor, value: bool = True) -> PolicyOutput:
+        """The policy's outputs; ``value=False`` (stacks only) skips the critic (``value`` None)."""
         if isinstance(data, GraphStack):
-            return self._forward_stack(data, h)
+            return self._forward_stack(data, h, value)
         emb = self.embed(data)
         gx = data.global_x
         B = gx.shape[0]
@@ -161,9 +181,9 @@ class RestorationPolicyNet(nn.Module):
 
     @torch.no_grad()
     def act(self, data: HeteroData | Batch | GraphStack, h: Tensor, greedy: bool = False, temperature: float = 1.0,
-            generator: torch.Generator | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Actions (B,), their log-probs (B,), values (B,) and new GRU states (B, G)."""
-        out = self(data, h)
+            generator: torch.Generator | None = None, value: bool = True) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Actions (B,), their log-probs (B,), values (B,) (None with ``value=False``) and new GRU states (B, G)."""
+        out = self(data, h, value) if isinstance(data, GraphStack) else self(data, h)
         a, logp = select_actions(out.logits, out.mask, greedy, temperature, generator)
         return a, logp, out.value, out.h
 

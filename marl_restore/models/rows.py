@@ -33,15 +33,17 @@ def _pad_rows(x: Tensor) -> Tensor:
 
 def linear(x: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tensor:
     """``F.linear(x, weight, bias)`` over the last dim of ``x`` (any leading dims), row-stable."""
+    if weight.shape[0] > 1 and x.numel() >= MIN_ROWS * x.shape[-1] > 0:
+        return F.linear(x, weight, bias)
     lead = x.shape[:-1]
     x2 = x.reshape(-1, x.shape[-1])
     n = x2.shape[0]
-    if weight.shape[0] == 1:  # a GEMV: its reduction order depends on n; a multiply-and-sum's does not
-        y = (x2 * weight).sum(-1, keepdim=True)
-        y = y + bias if bias is not None else y
-    else:
-        y = F.linear(_pad_rows(x2), weight, bias)[:n]
-    return y.reshape(*lead, weight.shape[0])
+    n_out = weight.shape[0]
+    if n_out == 1:  # a GEMV: its reduction order depends on n; pad to a GEMM with MIN_ROWS outputs
+        weight = torch.cat([weight, weight.new_zeros(MIN_ROWS - 1, weight.shape[1])])
+        bias = None if bias is None else torch.cat([bias, bias.new_zeros(MIN_ROWS - 1)])
+    y = F.linear(_pad_rows(x2), weight, bias)[:n, :n_out]
+    return y.reshape(*lead, n_out)
 
 
 def mlp(seq: nn.Sequential, x: Tensor) -> Tensor:

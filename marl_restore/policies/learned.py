@@ -22,20 +22,46 @@ import torch
 from ..models.actor import masked_distribution
 from ..models.checkpoint import load_checkpoint, model_from_checkpoint
 from ..models.graph import GraphBuilder, builder_for
-from ..models.policy_net import PolicyOutput, RestorationPolicyNet
+from ..models.policy_net import RestorationPolicyNet
 from .pretrained import pretrained_path, shipped_feeders
 from .protocol import register
 
-__all__ = ["LearnedPolicy", "forward_groups"]
+__all__ = ["LearnedPolicy", "forward_groups", "Decisions"]
+
+
+class Decisions(NamedTuple):
+    """One forward over the decisions of one feeder: ``logits``, ``mask`` (B, n_actions), the new GRU
+    states ``h`` (B, G) and ``values``: (B,) critic values, or a :class:`LazyValues`."""
+
+    logits: torch.Tensor
+    mask: torch.Tensor
+    values: object
+    h: torch.Tensor
+
+
+class LazyValues:
+    """The critic's values of an actor-only forward, computed (for the whole batch) on first access."""
+
+    def __init__(self, net: RestorationPolicyNet, enc, new_h: torch.Tensor):
+        self._args, self._v = (net, enc, new_h), None
+
+    def __getitem__(self, j) -> torch.Tensor:
+        if self._v is None:
+            net, enc, new_h = self._args
+            with torch.no_grad():
+                self._v = net.value_of(enc, new_h)
+            self._args = None
+        return self._v[j]
 
 
 def forward_groups(net: RestorationPolicyNet, builders: list[GraphBuilder], observations: list[dict],
-                   agent_indices: list[int], h: torch.Tensor) -> list[tuple[list[int], PolicyOutput]]:
+                   agent_indices: list[int], h: torch.Tensor, value: bool = True) -> list[tuple[list[int], Decisions]]:
     """One forward per feeder over B decisions: decision i is ``observations[i]`` of crew
     ``agent_indices[i]``, built by ``builders[i]``, with GRU state ``h[i]`` (B, G).
 
-    Returns ``[(positions, output)]``: the decisions of one builder (one feeder), in their order,
-    and the network's :class:`~marl_restore.models.PolicyOutput` over them (no gradient).
+    Returns ``[(positions, decisions)]``: the decisions of one builder (one feeder), in their order,
+    and the network's outputs over them (no gradient). Without ``value`` the critic runs only if
+    someone reads a value (:class:`LazyValues`; the actor's part of the forward is not repeated).
     """
     groups: dict[int, list[int]] = {}
     for i, b in enumerate(builders):
@@ -44,7 +70,10 @@ def forward_groups(net: RestorationPolicyNet, builders: list[GraphBuilder], obse
     with torch.no_grad():
         for idx in groups.values():
             stack = builders[idx[0]].stack([observations[i] for i in idx], [agent_indices[i] for i in idx])
-            out.append((idx, net(stack, h[idx])))
+            enc = net.encode(stack, value)
+            new_h = net.step_memory(enc.memory_input, h[idx])
+            logits, v = net.decode(enc, new_h)
+            out.append((idx, Decisions(logits, enc.mask, v if value else LazyValues(net, enc, new_h), new_h)))
     return out
 
 
@@ -76,7 +105,8 @@ class _Forward(NamedTuple):
     agent: str
     observation: dict
     probs: torch.Tensor  # (n_actions,)
-    value: float  # in reward units
+    values: object  # the forward's critic values (LazyValues: computed when explain() asks)
+    row: int  # this decision's row in them
     h: torch.Tensor  # the crew's new GRU state
 
 
@@ -149,13 +179,11 @@ class LearnedPolicy:
         h = torch.stack([p.h[k] for p, k in zip(policies, ks)])
         out: list = [None] * len(policies)
         temperature = policies[0].temperature
-        for idx, o in forward_groups(policies[0].net, [p.builder for p in policies], observations, ks, h):
+        for idx, o in forward_groups(policies[0].net, [p.builder for p in policies], observations, ks, h, value=False):
             with torch.no_grad():
                 probs = masked_distribution(o.logits, o.mask, temperature).probs
             for j, i in enumerate(idx):
-                p = policies[i]
-                value = (float(o.value[j]) * p.value_std + p.value_mean) / p.reward_scale
-                out[i] = _Forward(agents[i], observations[i], probs[j, :int(o.lengths[j])], value, o.h[j])
+                out[i] = _Forward(agents[i], observations[i], probs[j], o.values, j, o.h[j])
         return out
 
     def batch_key(self):
@@ -172,7 +200,8 @@ class LearnedPolicy:
     def explain(self, observation: dict, agent: str) -> dict:
         """``{"probs": (n_actions,) float array, "value": float}`` (value in reward units)."""
         f = self._forward(observation, agent)
-        return {"probs": f.probs.numpy().astype(np.float64), "value": f.value}
+        value = (float(f.values[f.row]) * self.value_std + self.value_mean) / self.reward_scale
+        return {"probs": f.probs.numpy().astype(np.float64), "value": value}
 
     def act(self, observation: dict, agent: str) -> int:
         f = self._forward(observation, agent)

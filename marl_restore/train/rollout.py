@@ -176,7 +176,7 @@ class _RolloutActor:
                 probs, logp_all = dist.probs, dist.logits  # Categorical's logits are the log-probabilities
             for j, i in enumerate(idx):
                 actions[i] = actors[i]._decide(observations[i], agents[i], ks[i], h_in[i], probs[j], logp_all[j],
-                                               float(out.value[j]), out.h[j])
+                                               float(out.values[j]), out.h[j])
         return actions
 
     def _decide(self, obs: dict, agent: str, k: int, h_in, probs, logp_all, value: float, h_new) -> int:

@@ -167,3 +167,20 @@ def test_builders_are_shared_by_content():
     assert builder_for(tiny_edges(), K + 1) is not a
     blocks = stack_observations([tiny_obs(0), tiny_obs(1)])
     assert blocks["component"].shape[0] == 2 and blocks["action_mask"].dtype == np.int8
+
+
+def test_actor_only_forward_then_its_value(cases):
+    """value=False skips the critic's part; value_of finishes it later to the same bits as a full forward."""
+    b, obs, ks = cases["ieee123"]
+    net = _net("sage")
+    s = b.stack(obs, ks)
+    h = torch.randn(len(obs), net.gru_hidden, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():
+        full = net(s, h)
+        part = net(s, h, value=False)
+        enc = net.encode(s, value=False)
+        assert part.value is None and enc.pooled is None
+        assert torch.equal(part.logits, full.logits) and torch.equal(part.h, full.h)
+        assert torch.equal(net.value_of(enc, part.h), full.value)
+        a, _, v, _ = net.act(s, h, greedy=True, value=False)
+        assert v is None and torch.equal(a, net.act(s, h, greedy=True)[0])

@@ -23,8 +23,7 @@ class HeteroDataPolicy(LearnedPolicy):
         with torch.no_grad():
             out = self.net(collate([self.builder.build(observation, k)]), self.h[k:k + 1])
             probs = masked_distribution(out.logits, out.mask, self.temperature).probs[0, :int(out.lengths[0])]
-        value = (float(out.value[0]) * self.value_std + self.value_mean) / self.reward_scale
-        self._last = _Forward(agent, observation, probs, value, out.h[0])
+        self._last = _Forward(agent, observation, probs, out.value, 0, out.h[0])
         return self._last
 
 
@@ -93,8 +92,8 @@ def test_explain_reuses_the_batched_forward(monkeypatch):
     acts = LearnedPolicy.act_batch(pols, obs, agents)
     calls = []
     net = pols[0].net
-    orig = net.forward
-    monkeypatch.setattr(net, "forward", lambda *a, **k: calls.append(1) or orig(*a, **k))
+    orig = net.encode
+    monkeypatch.setattr(net, "encode", lambda *a, **k: calls.append(1) or orig(*a, **k))
     for p, o, a, act in zip(pols, obs, agents, acts):
         ex = p.explain(o, a)
         assert int(np.argmax(ex["probs"])) == act and np.isfinite(ex["value"])

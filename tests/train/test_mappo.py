@@ -129,13 +129,13 @@ def test_mappo_policy_explain_and_act(toy_feeder, tmp_path, monkeypatch):
     pol.reset(env_info(e))
     obs = e.observe(e.agent_selection)
     calls = []
-    orig = pol.net.forward
-    monkeypatch.setattr(pol.net, "forward", lambda *a, **k: calls.append(1) or orig(*a, **k))
+    orig = pol.net.encode
+    monkeypatch.setattr(pol.net, "encode", lambda *a, **k: calls.append(1) or orig(*a, **k))
     ex = pol.explain(obs, e.agent_selection)
     assert ex["probs"].shape == (len(obs["action_mask"]),) and ex["probs"].sum() == pytest.approx(1.0, abs=1e-5)
     assert (ex["probs"][obs["action_mask"] == 0] == 0).all() and np.isfinite(ex["value"])
     a = pol.act(obs, e.agent_selection)
-    assert len(calls) == 1  # act reused the explained forward pass
+    assert len(calls) == 1  # act reused the explained forward pass (one encoder pass in all)
     assert a == int(np.argmax(ex["probs"])) and obs["action_mask"][a]
     k = int(e.agent_selection.rsplit("_", 1)[1])
     # the acting crew's GRU state is the net's new state from zeros; the other crew's stays zero
