@@ -28,6 +28,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -122,7 +123,8 @@ def _simulate(args) -> dict:
         res = subprocess.run([sys.executable, "-c", "from marl_restore.cli import main; main()", "simulate",
                               "--feeder", args.feeder, "--crews", str(args.crews), "--family", "hurricane",
                               "--seed", str(int(s)), "--policy", "mappo", "--horizon-h", str(args.horizon_h)],
-                             capture_output=True, text=True, env=dict(os.environ, COLUMNS="200"))
+                             capture_output=True, text=True, env=dict(os.environ, COLUMNS="200"),
+                             cwd=tempfile.gettempdir())  # not the checkout: "-c" puts the cwd first on sys.path
         if res.returncode:
             raise RuntimeError(res.stderr[-2000:])
         ms.append(float(re.search(r"Runtime/decision \(ms\)\s*[│|]?\s*([0-9.]+)", res.stdout).group(1)))

@@ -45,7 +45,7 @@ class PairScorer(nn.Module):
         """Stacked form: ``ctx`` (B, ctx_dim), ``emb`` (N, B, emb_dim), ``pair`` (N, B, pair_dim) -> (N, B)."""
         z = (rows.linear(ctx, self.lin_ctx.weight, self.lin_ctx.bias)[None] + rows.linear(emb, self.lin_emb.weight)
              + rows.linear(pair, self.lin_pair.weight))
-        z = torch.relu(rows.linear(torch.relu(z), self.lin2.weight, self.lin2.bias))
+        z = rows.linear(z.relu_(), self.lin2.weight, self.lin2.bias).relu_()  # in place: fresh outputs
         return rows.linear(z, self.out.weight, self.out.bias).squeeze(-1)
 
     def __repr__(self) -> str:

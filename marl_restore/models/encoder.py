@@ -32,8 +32,8 @@ class HeteroEncoder(nn.Module):
 
     :meth:`forward_stack` computes the same embeddings for a :class:`~.graph.GraphStack` with the
     same parameters: SAGE means and GINE sums as sparse-dense products over the whole batch (the
-    SAGE linear maps into one node type fused into one GEMM), any other convolution through PyG on
-    the node-major flattened batch with the topology's cached edge index.
+    SAGE linear maps into one node type accumulated into one output), any other convolution through
+    PyG on the node-major flattened batch with the topology's cached edge index.
 
     Args:
         hidden: embedding size H.
@@ -101,8 +101,9 @@ class HeteroEncoder(nn.Module):
     def forward_stack(self, s: GraphStack, last: tuple[str, ...] | None = None) -> tuple[dict, dict]:
         """Node embeddings {t: (N_t, B, H)} of a :class:`~.graph.GraphStack` (same math as :meth:`forward`).
 
-        Per destination type, the SAGE convolutions into it are one GEMM: ``[mean_1(x), ..., x_dst]
-        @ [W_1; ...; W_root] + sum of biases`` equals HeteroConv's sum of ``lin_l(mean) + lin_r(x_dst)``.
+        Per destination type, the SAGE convolutions into it are GEMMs accumulating into one output:
+        ``sum_i W_i mean_i(x) + W_root x_dst + sum of biases`` is HeteroConv's sum of ``lin_l(mean) +
+        lin_r(x_dst)``.
 
         Args:
             last: the node types the last round updates (default all); the others keep the previous
@@ -113,7 +114,7 @@ class HeteroEncoder(nn.Module):
             The embeddings, and the last round's input (for :meth:`finish_stack`).
         """
         plan = self._stack_plan()
-        h = {t: torch.relu(rows.linear(s.x[t], w, b)) for t, w, b in plan["inp"]}
+        h = {t: rows.linear(s.x[t], w, b).relu_() for t, w, b in plan["inp"]}  # in place: a fresh output
         prev = h
         for i, layer in enumerate(plan["layers"]):
             prev = h
@@ -129,7 +130,8 @@ class HeteroEncoder(nn.Module):
     def _round(self, layer: dict, h: dict, s: GraphStack, types) -> dict:
         """One message-passing round (of the destination types ``types``; None: all)."""
         out = {dst: _into_stack(d, h, s) for dst, d in layer["into"].items() if types is None or dst in types}
-        return {t: F.layer_norm(h[t] + torch.relu(out[t]), (self.hidden,), *layer["norm"][t]) if t in out else h[t]
+        # out[t] is a fresh sum that no backward reads: ReLU in place
+        return {t: F.layer_norm(h[t] + out[t].relu_(), (self.hidden,), *layer["norm"][t]) if t in out else h[t]
                 for t in self.node_types}
 
     def _apply(self, fn, *args, **kwargs):
@@ -138,8 +140,8 @@ class HeteroEncoder(nn.Module):
 
     def _stack_plan(self) -> dict:
         """The stacked forward's program, built once: the parameters it reads (plain tensors, no module
-        lookups per call) and, per layer and destination type, the SAGE means fused into one GEMM
-        and the other convolutions."""
+        lookups per call) and, per layer and destination type, the SAGE means with their weights and
+        the other convolutions."""
         plan = self.__dict__.get("_plan")
         if plan is not None:
             return plan
@@ -189,34 +191,25 @@ def _plain_sage(conv: nn.Module) -> bool:
 
 
 class _Into:
-    """The convolutions into one node type of one layer: SAGE means (one fused GEMM) and the others."""
+    """The convolutions into one node type of one layer: SAGE means (one accumulated GEMM chain) and the others."""
 
     def __init__(self, dst: str):
         self.dst = dst
         self.means: list = []  # (edge type, root weight?)
-        self.weights: list = []  # [W_1, (W_root), W_2, ...] in the order of the GEMM's input blocks
+        self.weights: list = []  # [W_1, (W_root), W_2, ...], one per input block
         self.biases: list = []
         self.others: list = []  # ("gine" | "generic", edge type, parameters or module)
-        self._cache: tuple | None = None
 
-    def fused(self) -> tuple[Tensor, Tensor]:
-        """The GEMM's weight (H, k H) and summed bias; kept while no gradient is taken and no
-        parameter changed (their version counters), i.e. during inference."""
-        grad = torch.is_grad_enabled()
-        key = tuple(p._version for p in self.weights + self.biases)
-        if not grad and self._cache is not None and self._cache[0] == key:
-            return self._cache[1]
-        w = torch.cat(self.weights, 1) if len(self.weights) > 1 else self.weights[0]
+    def bias(self) -> Tensor:
         b = self.biases[0]
         for x in self.biases[1:]:
             b = b + x
-        if not grad:
-            self._cache = (key, (w, b))
-        return w, b
+        return b
 
 
 def _into_stack(d: _Into, h: dict, s: GraphStack) -> Tensor:
-    """The sum over the edge types into ``d.dst`` of their convolutions' outputs (N_dst, B, H)."""
+    """The sum over the edge types into ``d.dst`` of their convolutions' outputs (N_dst, B, H):
+    ``sum_i W_i mean_i(x) + W_root x_dst + sum of biases`` as GEMMs accumulating into one output."""
     out = None
     if d.means:
         feats = []
@@ -224,7 +217,7 @@ def _into_stack(d: _Into, h: dict, s: GraphStack) -> Tensor:
             feats.append(_mean(et, h[et[0]], s))
             if root:
                 feats.append(h[d.dst])
-        out = rows.linear(torch.cat(feats, -1) if len(feats) > 1 else feats[0], *d.fused())
+        out = rows.linear_sum(feats, d.weights, d.bias())
     for kind, et, p in d.others:
         y = _gine_stack(p, et, h, s) if kind == "gine" else _generic_stack(p, et, h, s)
         out = y if out is None else out + y
@@ -235,11 +228,11 @@ def _gine_stack(params, et, h: dict, s: GraphStack) -> Tensor:
     """GINE on road segments: ``nn((1 + eps) x_i + sum_j relu(x_j + lin(e_ji)))``."""
     lin_w, lin_b, eps, layers = params
     half = rows.linear(s.segment_attr, lin_w, lin_b)  # (n_segments, B, H); both directions share it
-    msg = torch.relu(h[et[0]][s.topology.edges[et][0]] + torch.cat([half, half], 0))
+    msg = (h[et[0]][s.topology.edges[et][0]] + torch.cat([half, half], 0)).relu_()
     out = rows.spmm(s.topology.sum_matrix(et, msg.device), msg)
     x = torch.addcmul(out, h[et[2]], 1 + eps)
     for layer in layers:
-        x = torch.relu(x) if layer is None else rows.linear(x, *layer)
+        x = x.relu_() if layer is None else rows.linear(x, *layer)
     return x
 
 

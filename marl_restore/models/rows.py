@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["MIN_ROWS", "MIN_COLS", "linear", "mlp", "gru_cell", "spmm", "mean0"]
+__all__ = ["MIN_ROWS", "MIN_COLS", "linear", "linear_sum", "mlp", "gru_cell", "spmm", "mean0"]
 
 #: row counts below this are padded with zero rows (the GEMM takes its large-M path from here on)
 MIN_ROWS = 16
@@ -46,13 +46,27 @@ def linear(x: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tensor:
     return y.reshape(*lead, n_out)
 
 
+def linear_sum(xs: list[Tensor], weights: list[Tensor], bias: Tensor | None = None) -> Tensor:
+    """``sum_i F.linear(xs[i], weights[i]) + bias`` over the last dims (equal leading dims), row-stable:
+    one GEMM per term accumulating into the same output (no concatenated copy of the inputs)."""
+    lead = xs[0].shape[:-1]
+    x2 = [x.reshape(-1, x.shape[-1]) for x in xs]
+    n = x2[0].shape[0]
+    if n < MIN_ROWS:
+        x2 = [_pad_rows(x) for x in x2]
+    y = F.linear(x2[0], weights[0], bias)
+    for x, w in zip(x2[1:], weights[1:]):
+        y = torch.addmm(y, x, w.t())
+    return y[:n].reshape(*lead, weights[0].shape[0])
+
+
 def mlp(seq: nn.Sequential, x: Tensor) -> Tensor:
     """An ``nn.Sequential`` of ``Linear`` and ``ReLU`` layers, row-stable."""
     for m in seq:
         if isinstance(m, nn.Linear):
             x = linear(x, m.weight, m.bias)
         elif isinstance(m, nn.ReLU):
-            x = torch.relu(x)
+            x = x.relu_()  # the previous Linear's fresh output, which its backward does not read
         else:
             raise TypeError(f"rows.mlp: {type(m).__name__} is not Linear or ReLU")
     return x
