@@ -101,9 +101,9 @@ class HeteroEncoder(nn.Module):
     def forward_stack(self, s: GraphStack, last: tuple[str, ...] | None = None) -> tuple[dict, dict]:
         """Node embeddings {t: (N_t, B, H)} of a :class:`~.graph.GraphStack` (same math as :meth:`forward`).
 
-        Per destination type, the SAGE convolutions into it are GEMMs accumulating into one output:
-        ``sum_i W_i mean_i(x) + W_root x_dst + sum of biases`` is HeteroConv's sum of ``lin_l(mean) +
-        lin_r(x_dst)``.
+        Per destination type, the SAGE convolutions into it give ``sum_i W_i mean_i(x) + W_root x_dst
+        + sum of biases``, HeteroConv's sum of ``lin_l(mean) + lin_r(x_dst)``, with each ``W_i`` applied
+        on the side of its mean with fewer nodes.
 
         Args:
             last: the node types the last round updates (default all); the others keep the previous
@@ -152,11 +152,8 @@ class HeteroEncoder(nn.Module):
                 d = into.setdefault(et[2], _Into(et[2]))
                 et = tuple(et)
                 if _plain_sage(conv):
-                    d.means.append((et, conv.root_weight))
-                    d.weights.append(conv.lin_l.weight)
+                    d.means.append((et, conv.lin_l.weight, conv.lin_r.weight if conv.root_weight else None))
                     d.biases.append(conv.lin_l.bias)
-                    if conv.root_weight:
-                        d.weights.append(conv.lin_r.weight)
                 elif isinstance(conv, GINEConv) and et in EDGE_ATTR_TYPES and conv.lin is not None:
                     layers = [(m.weight, m.bias) if isinstance(m, nn.Linear) else None for m in conv.nn]
                     if not all(isinstance(m, (nn.Linear, nn.ReLU)) for m in conv.nn):
@@ -182,7 +179,8 @@ def _mean(et, x: Tensor, s: GraphStack) -> Tensor:
         return (total / count[:, None]).reshape(-1, s.num_graphs, x.shape[-1])
     if et == CREW_EDGES[1]:  # road node -> each crew on it: exactly one neighbour
         return x.reshape(-1, x.shape[-1])[s.crew_road_rows()].reshape(s.n_crews, s.num_graphs, x.shape[-1])
-    return rows.spmm(s.topology.mean_matrix(et, x.device), x)
+    t = s.topology
+    return rows.spmm(t.mean_matrix(et, x.device), x, t.mean_matrix(et, x.device, True) if x.requires_grad else None)
 
 
 def _plain_sage(conv: nn.Module) -> bool:
@@ -191,12 +189,11 @@ def _plain_sage(conv: nn.Module) -> bool:
 
 
 class _Into:
-    """The convolutions into one node type of one layer: SAGE means (one accumulated GEMM chain) and the others."""
+    """The convolutions into one node type of one layer: SAGE means and the others."""
 
     def __init__(self, dst: str):
         self.dst = dst
-        self.means: list = []  # (edge type, root weight?)
-        self.weights: list = []  # [W_1, (W_root), W_2, ...], one per input block
+        self.means: list = []  # (edge type, W_l, W_r or None)
         self.biases: list = []
         self.others: list = []  # ("gine" | "generic", edge type, parameters or module)
 
@@ -209,27 +206,47 @@ class _Into:
 
 def _into_stack(d: _Into, h: dict, s: GraphStack) -> Tensor:
     """The sum over the edge types into ``d.dst`` of their convolutions' outputs (N_dst, B, H):
-    ``sum_i W_i mean_i(x) + W_root x_dst + sum of biases`` as GEMMs accumulating into one output."""
+    ``sum_i W_i mean_i(x) + W_root x_dst + sum of biases``. Each linear map goes to whichever side
+    of its mean has fewer nodes (``W mean(x) = mean(W x)``); the maps applied after the means are
+    GEMMs accumulating into one output."""
     out = None
     if d.means:
-        feats = []
-        for et, root in d.means:
-            feats.append(_mean(et, h[et[0]], s))
-            if root:
+        feats, weights, later = [], [], []
+        n_dst = _n_nodes(d.dst, s)
+        for et, w_l, w_r in d.means:
+            if _n_nodes(et[0], s) < n_dst:
+                later.append((et, w_l))
+            else:
+                feats.append(_mean(et, h[et[0]], s))
+                weights.append(w_l)
+            if w_r is not None:
                 feats.append(h[d.dst])
-        out = rows.linear_sum(feats, d.weights, d.bias())
+                weights.append(w_r)
+        if feats:
+            out = rows.linear_sum(feats, weights, d.bias())
+        for et, w in later:
+            y = _mean(et, rows.linear(h[et[0]], w), s)
+            out = y + d.bias() if out is None else out + y
     for kind, et, p in d.others:
         y = _gine_stack(p, et, h, s) if kind == "gine" else _generic_stack(p, et, h, s)
         out = y if out is None else out + y
     return out
 
 
+def _n_nodes(t: str, s: GraphStack) -> int:
+    return s.n_crews if t == "crew" else s.topology.n_nodes[t]
+
+
 def _gine_stack(params, et, h: dict, s: GraphStack) -> Tensor:
-    """GINE on road segments: ``nn((1 + eps) x_i + sum_j relu(x_j + lin(e_ji)))``."""
+    """GINE on road segments: ``nn((1 + eps) x_i + sum_j relu(x_j + lin(e_ji)))``. Edge e and its
+    reverse e + n_segments share segment e's attributes: one broadcast add over both halves."""
     lin_w, lin_b, eps, layers = params
-    half = rows.linear(s.segment_attr, lin_w, lin_b)  # (n_segments, B, H); both directions share it
-    msg = (h[et[0]][s.topology.edges[et][0]] + torch.cat([half, half], 0)).relu_()
-    out = rows.spmm(s.topology.sum_matrix(et, msg.device), msg)
+    half = rows.linear(s.segment_attr, lin_w, lin_b)  # (n_segments, B, H)
+    src, dst = s.topology.edges[et]
+    x_src = h[et[0]]
+    msg = (x_src[src].reshape(2, *half.shape) + half).relu_().reshape(-1, *half.shape[1:])
+    t = s.topology
+    out = rows.spmm(t.sum_matrix(et, msg.device), msg, dst.to(msg.device) if msg.requires_grad else None)
     x = torch.addcmul(out, h[et[2]], 1 + eps)
     for layer in layers:
         x = x.relu_() if layer is None else rows.linear(x, *layer)

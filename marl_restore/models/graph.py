@@ -150,21 +150,28 @@ class Topology:
             op = self._ops[full] = make().to(device)
         return op
 
-    def mean_matrix(self, et, device="cpu") -> Tensor:
-        """(N_dst, N_src) CSR: row i averages node i's in-neighbours over edge type ``et``."""
+    def mean_matrix(self, et, device="cpu", transpose: bool = False) -> Tensor:
+        """(N_dst, N_src) CSR: row i averages node i's in-neighbours over edge type ``et`` (its
+        transpose, for the backward pass, with ``transpose``)."""
         def make():
             src, dst = self.edges[et]
             deg = torch.bincount(dst, minlength=self.n_nodes[et[2]]).clamp(min=1).to(torch.float32)
-            return self._csr(dst, src, 1.0 / deg[dst], (self.n_nodes[et[2]], self.n_nodes[et[0]]))
-        return self._op(("mean", et), device, make)
+            shape = (self.n_nodes[et[2]], self.n_nodes[et[0]])
+            if transpose:
+                return self._csr(src, dst, 1.0 / deg[dst], shape[::-1])
+            return self._csr(dst, src, 1.0 / deg[dst], shape)
+        return self._op(("mean", et, transpose), device, make)
 
-    def sum_matrix(self, et, device="cpu") -> Tensor:
-        """(N_dst, E) CSR of ones: row i sums the messages of the edges into node i."""
+    def sum_matrix(self, et, device="cpu", transpose: bool = False) -> Tensor:
+        """(N_dst, E) CSR of ones: row i sums the messages of the edges into node i (its transpose
+        with ``transpose``)."""
         def make():
             dst = self.edges[et][1]
             E = dst.shape[0]
+            if transpose:
+                return self._csr(torch.arange(E), dst, torch.ones(E), (E, self.n_nodes[et[2]]))
             return self._csr(dst, torch.arange(E), torch.ones(E), (self.n_nodes[et[2]], E))
-        return self._op(("sum", et), device, make)
+        return self._op(("sum", et, transpose), device, make)
 
     def flat_edge_index(self, et, n_graphs: int, device="cpu") -> Tensor:
         """(2, E * B) edge index of B stacked graphs flattened node-major (node n of graph b is row

@@ -72,19 +72,47 @@ def mlp(seq: nn.Sequential, x: Tensor) -> Tensor:
     return x
 
 
-def spmm(op: Tensor, x: Tensor) -> Tensor:
-    """``op @ x`` for a sparse (N_dst, N_src) ``op`` and ``x`` (N_src, ...) (trailing dims flattened), row-stable."""
+def _sparse_mm(op: Tensor, x: Tensor) -> Tensor:
+    # addmm into an uninitialised output with beta=0 skips torch.sparse.mm's zero fill
+    return torch.addmm(x.new_empty(op.shape[0], x.shape[1]), op, x, beta=0)
+
+
+class _SpMM(torch.autograd.Function):
+    """``op @ x`` with the gradient ``op_t @ grad`` -- or, when ``op_t`` is an index (an incidence
+    matrix: one entry 1 per column), ``grad[op_t]`` -- given once, not converted at every backward
+    pass as ``torch.sparse.mm``'s own gradient does."""
+
+    @staticmethod
+    def forward(ctx, op, op_t, x):
+        ctx.op_t = op_t
+        return _sparse_mm(op, x)
+
+    @staticmethod
+    def backward(ctx, grad):
+        op_t = ctx.op_t
+        return None, None, grad.index_select(0, op_t) if op_t.layout == torch.strided else _sparse_mm(op_t, grad.contiguous())
+
+
+def spmm(op: Tensor, x: Tensor, op_t: Tensor | None = None) -> Tensor:
+    """``op @ x`` for a sparse (N_dst, N_src) ``op`` and ``x`` (N_src, ...) (trailing dims flattened),
+    row-stable. ``op_t`` serves the gradient when ``x`` requires one: the transpose of ``op``, or,
+    for an incidence ``op`` (each column one entry 1), the row of each column (then ``grad[op_t]``)."""
     x2 = x.reshape(x.shape[0], -1)
     n = x2.shape[1]
     if n < MIN_COLS:
         x2 = torch.cat([x2, x2.new_zeros(x2.shape[0], MIN_COLS - n)], 1)
-    return torch.sparse.mm(op, x2)[:, :n].reshape(op.shape[0], *x.shape[1:])
+    y = _SpMM.apply(op, op_t, x2) if op_t is not None and x2.requires_grad else _sparse_mm(op, x2)
+    return y[:, :n].reshape(op.shape[0], *x.shape[1:])
 
 
 def mean0(x: Tensor) -> Tensor:
-    """The mean over dim 0, summed strictly in order (``sum(0)``'s vectorised order depends on the
-    other dims' sizes)."""
-    return x.cumsum(0)[-1] / x.shape[0]
+    """The mean over dim 0, row-stable: ``sum(0)`` vectorises over the other dims, flattened, in an
+    order that depends on their size unless it is a multiple of 64 floats -- so they are padded to one."""
+    x2 = x.reshape(x.shape[0], -1)
+    n = x2.shape[1]
+    if n % MIN_COLS:
+        x2 = torch.cat([x2, x2.new_zeros(x2.shape[0], MIN_COLS - n % MIN_COLS)], 1)
+    return (x2.sum(0)[:n] / x.shape[0]).reshape(x.shape[1:])
 
 
 def gru_cell(cell: nn.GRUCell, x: Tensor, h: Tensor) -> Tensor:
