@@ -1,6 +1,6 @@
-"""MAPPO training: semi-MDP GAE, rollouts in worker processes, the training loop.
+"""MAPPO training: semi-MDP GAE, batched rollouts in worker processes, the learner's batch, the training loop.
 
-Layer: above ``policies`` (rollouts play episodes with :func:`marl_restore.policies.run_episode`),
+Layer: above ``policies`` (rollouts play episodes with :func:`marl_restore.policies.run_episodes`),
 beside ``replay``, below ``eval`` and ``cli``. ``config``, ``gae`` and ``cli`` import no torch; the
 training names load torch on first use (so ``marl-restore --help`` stays fast). Checkpoints are
 :mod:`marl_restore.models.checkpoint`.

@@ -3,11 +3,13 @@
 Per update: collect ``episodes_per_update`` episodes in worker processes (:mod:`.rollout`),
 turn every crew's trajectory into advantages with semi-MDP GAE (:func:`.gae.compute_gae`),
 then ``epochs`` passes of minibatches of recurrent chunks (``chunk_len`` consecutive decisions of
-one crew, the GRU re-run from the stored state at the chunk start) with the clipped policy
+one crew, the GRU re-run from the stored state at the chunk start; evaluated in one encoder pass,
+a GRU scan and one pass of the heads, :func:`.batch.evaluate_chunks`) with the clipped policy
 objective, a clipped value loss on normalised returns, an entropy bonus (linear schedule) and
 gradient clipping. Decisions whose mask allowed only HOLD (``active`` = 0) carry no policy
 gradient and no entropy term. An optional behaviour-cloning warm start fits the actions of an
-expert heuristic (``TrainConfig.expert``, ``switch-greedy`` by default) first.
+expert heuristic (``TrainConfig.expert``, ``switch-greedy`` by default) first. TensorBoard also
+gets the learner's resident and peak memory (``charts/rss_mb``, ``charts/peak_rss_mb``).
 """
 
 from __future__ import annotations
@@ -152,6 +154,20 @@ def evaluate_policy(pool: RolloutPool, net, cfg: TrainConfig) -> dict:
     return {"reward": float(np.mean([r["metrics"]["reward"] for r in res])),
             "ens_mwh": float(np.mean([r["metrics"]["ens_mwh"] for r in res])),
             "episodes": res}
+
+
+def _memory_mb() -> tuple[float, float]:
+    """This process's resident and peak resident memory (MB; ``/proc``, NaN where it has none)."""
+    out = {"VmRSS": math.nan, "VmHWM": math.nan}
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                key, _, val = line.partition(":")
+                if key in out:
+                    out[key] = int(val.split()[0]) / 1024.0
+    except OSError:
+        pass
+    return out["VmRSS"], out["VmHWM"]
 
 
 def _episode_means(results) -> dict:
@@ -328,6 +344,9 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
             writer.add_scalar("charts/decisions_per_s", n_dec / max(t_collect, 1e-9), update)
             writer.add_scalar("charts/updates_decisions_per_s", n_dec / max(t_total, 1e-9), update)
             writer.add_scalar("charts/entropy_coef", ent_coef, update)
+            rss, peak = _memory_mb()
+            writer.add_scalar("charts/rss_mb", rss, update)
+            writer.add_scalar("charts/peak_rss_mb", peak, update)
             info = f"ENS {ep['ens_mwh']:.1f} MWh  ent {st['entropy']:.2f}  kl {st['approx_kl']:.3f}  " \
                    f"{n_dec / max(t_collect, 1e-9):.0f} dec/s"
             metric = None

@@ -131,6 +131,13 @@ def test_row_stable_helpers():
         assert all(torch.equal(rows.linear(x[:m], w, bias), full[:m]) for m in range(1, 40))
         x3 = x.reshape(4, 10, k)
         assert torch.equal(rows.linear(x3, w, bias), full.reshape(4, 10, n))
+    xs = [torch.randn(40, k, generator=g) for k in (64, 64, 21)]
+    ws = [torch.randn(32, k, generator=g) for k in (64, 64, 21)]
+    bias = torch.randn(32, generator=g)
+    full = rows.linear_sum(xs, ws, bias)
+    torch.testing.assert_close(full, sum(torch.nn.functional.linear(x, w) for x, w in zip(xs, ws)) + bias,
+                               rtol=1e-5, atol=1e-4)
+    assert all(torch.equal(rows.linear_sum([x[:m] for x in xs], ws, bias), full[:m]) for m in range(1, 40))
     cell = torch.nn.GRUCell(11, 24)
     x, h = torch.randn(30, 11, generator=g), torch.randn(30, 24, generator=g)
     full = rows.gru_cell(cell, x, h)

@@ -61,3 +61,17 @@ def test_cli_parsers():
             parse_crews(bad)
     with pytest.raises(ValueError, match="--feeder"):
         parse_feeders(" , ")
+
+
+def test_rollout_envs_and_device_are_checked():
+    import pytest
+
+    from marl_restore.train.config import TrainConfig
+
+    with pytest.raises(ValueError, match="rollout_envs"):
+        TrainConfig(rollout_envs=0).validate()
+    for bad in ("gpu", "cuda:x", "", 3):
+        with pytest.raises(ValueError, match="device"):
+            TrainConfig(device=bad).validate()
+    for ok in ("cpu", "cuda", "cuda:1"):
+        assert TrainConfig(device=ok).validate().device == ok

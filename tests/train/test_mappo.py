@@ -49,7 +49,7 @@ def test_run_directory_and_resume(toy_feeder, tmp_path):
     tags = _scalars(run)
     for t in ("losses/policy", "losses/value", "losses/entropy", "losses/approx_kl", "losses/clip_frac",
               "losses/explained_variance", "charts/episode_ens_mwh", "charts/crit_t95_min", "charts/travel_km",
-              "charts/decisions_per_s", "eval/reward", "eval/ens_mwh"):
+              "charts/decisions_per_s", "charts/rss_mb", "charts/peak_rss_mb", "eval/reward", "eval/ens_mwh"):
         assert t in tags, t
     assert load_checkpoint(run / "last.pt")["update"] == 1
 
@@ -183,3 +183,12 @@ def test_dagger_warm_start_labels_learner_states_and_keeps_the_clone(toy_feeder,
     assert best.is_file()
     with pytest.raises(ValueError, match="TrainConfig.dagger"):
         _tiny(toy_feeder, dagger="yes").validate()
+
+
+def test_cuda_device_is_refused_without_a_gpu_and_trains_with_one(toy_feeder, tmp_path):
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA device"):
+            train(_tiny(toy_feeder, device="cuda"), tmp_path / "gpu", progress=False)
+        return
+    best = train(_tiny(toy_feeder, device="cuda"), tmp_path / "gpu", progress=False)
+    assert load_checkpoint(best)["state_dict"]["memory.cell.weight_ih"].device.type == "cpu"
