@@ -40,7 +40,7 @@ def test_policy_equals_forward(conv):
             d = b.build(obs, k)
             full, pol = net(d, h[k:k + 1]), net.policy(d, h[k:k + 1])
             assert torch.equal(full.logits, pol.logits) and torch.equal(full.mask, pol.mask)
-            assert torch.equal(full.h, pol.h) and torch.isnan(pol.value).all()
+            assert torch.equal(full.h, pol.h) and pol.value is None
             a1 = net.act(d, h[k:k + 1], greedy=True)[0]
-            a2 = net.act(d, h[k:k + 1], greedy=True, with_value=False)[0]
+            a2 = net.act(d, h[k:k + 1], greedy=True, value=False)[0]
             assert int(a1) == int(a2)

@@ -49,7 +49,7 @@ def test_run_directory_and_resume(toy_feeder, tmp_path):
     tags = _scalars(run)
     for t in ("losses/policy", "losses/value", "losses/entropy", "losses/approx_kl", "losses/clip_frac",
               "losses/explained_variance", "charts/episode_ens_mwh", "charts/crit_t95_min", "charts/travel_km",
-              "charts/decisions_per_s", "eval/reward", "eval/ens_mwh"):
+              "charts/decisions_per_s", "charts/rss_mb", "charts/peak_rss_mb", "eval/reward", "eval/ens_mwh"):
         assert t in tags, t
     assert load_checkpoint(run / "last.pt")["update"] == 1
 
@@ -129,13 +129,13 @@ def test_mappo_policy_explain_and_act(toy_feeder, tmp_path, monkeypatch):
     pol.reset(env_info(e))
     obs = e.observe(e.agent_selection)
     calls = []
-    orig = pol.net.forward
-    monkeypatch.setattr(pol.net, "forward", lambda *a, **k: calls.append(1) or orig(*a, **k))
+    orig = pol.net.encode
+    monkeypatch.setattr(pol.net, "encode", lambda *a, **k: calls.append(1) or orig(*a, **k))
     ex = pol.explain(obs, e.agent_selection)
     assert ex["probs"].shape == (len(obs["action_mask"]),) and ex["probs"].sum() == pytest.approx(1.0, abs=1e-5)
     assert (ex["probs"][obs["action_mask"] == 0] == 0).all() and np.isfinite(ex["value"])
     a = pol.act(obs, e.agent_selection)
-    assert len(calls) == 1  # act reused the explained forward pass
+    assert len(calls) == 1  # act reused the explained forward pass (one encoder pass in all)
     assert a == int(np.argmax(ex["probs"])) and obs["action_mask"][a]
     k = int(e.agent_selection.rsplit("_", 1)[1])
     # the acting crew's GRU state is the net's new state from zeros; the other crew's stays zero
@@ -176,10 +176,19 @@ def test_dagger_warm_start_labels_learner_states_and_keeps_the_clone(toy_feeder,
 
     modes = []
     orig = mappo_mod.sample_tasks
-    monkeypatch.setattr(mappo_mod, "sample_tasks", lambda cfg, i, mode="sample": modes.append(mode) or orig(cfg, i, mode))
+    monkeypatch.setattr(mappo_mod, "sample_tasks", lambda cfg, i, mode="sample", **kw: modes.append(mode) or orig(cfg, i, mode, **kw))
     best = train(_tiny(toy_feeder, bc_warmstart_updates=3, dagger=True, updates=1), tmp_path / "d", progress=False)
     assert modes == ["expert", "sample", "sample", "sample"]  # 3 BC iterations, then the PPO update
     assert "eval/ens_mwh" in _scalars(tmp_path / "d") and 0 in [s for s, _ in _scalars(tmp_path / "d")["eval/ens_mwh"]]
     assert best.is_file()
     with pytest.raises(ValueError, match="TrainConfig.dagger"):
         _tiny(toy_feeder, dagger="yes").validate()
+
+
+def test_cuda_device_is_refused_without_a_gpu_and_trains_with_one(toy_feeder, tmp_path):
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA device"):
+            train(_tiny(toy_feeder, device="cuda"), tmp_path / "gpu", progress=False)
+        return
+    best = train(_tiny(toy_feeder, device="cuda"), tmp_path / "gpu", progress=False)
+    assert load_checkpoint(best)["state_dict"]["memory.cell.weight_ih"].device.type == "cpu"
