@@ -107,10 +107,10 @@ def _run(feeder: str, episodes: int, gnn_n: int) -> dict:
         lat = []
         with torch.inference_mode():
             for obs, k in decisions[:10]:  # warm-up (first calls allocate)
-                net.act(builder.build(obs, k), h[k:k + 1], greedy=True, with_value=with_value)
+                net.act(builder.build(obs, k), h[k:k + 1], greedy=True, value=with_value)
             for i, (obs, k) in enumerate(decisions):
                 t0 = time.perf_counter()
-                net.act(builder.build(obs, k), h[k:k + 1], greedy=True, with_value=with_value)
+                net.act(builder.build(obs, k), h[k:k + 1], greedy=True, value=with_value)
                 lat.append(time.perf_counter() - t0)
         out[key] = 1e3 * float(np.median(lat))
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -335,6 +335,13 @@ class ObservationBuilder:
         sc = np.stack([np.arange(len(topo.switch_comp)), topo.switch_comp]).astype(np.int64)
         fc = np.stack([np.arange(len(topo.fuse_comp)), topo.fuse_comp]).astype(np.int64)
         pb = np.stack([np.arange(topo.n_sections), topo.section_head_bus]).astype(np.int64)
+        # the component standing for a section (its first; -1 for a section without any)
+        first = np.full(topo.n_sections, -1, np.int64)
+        in_sec = np.flatnonzero(topo.comp_section >= 0)
+        for c in in_sec[::-1]:
+            first[topo.comp_section[c]] = c
+        pc = np.stack([np.arange(topo.n_sections), first]).astype(np.int64)
         return {("bus", "feeder", "bus"): bb.astype(np.int64), ("component", "on", "bus"): cb,
                 ("component", "at", "road"): cr, ("road", "segment", "road"): rr, ("switch", "is", "component"): sc,
-                ("fuse", "is", "component"): fc, ("section", "at", "bus"): pb}
+                ("fuse", "is", "component"): fc, ("section", "at", "bus"): pb,
+                ("section", "is", "component"): pc}

@@ -45,6 +45,9 @@ class EvalConfig:
             ``n_crews``); empty: the preset's mix for ``n_crews``.
         protection: the feeder's devices, ``"sectionalizing"`` or ``"published"``; None: the
             feeder's own setting.
+        batch_envs: episodes each worker plays at once in lockstep; a learned policy acts on all
+            their pending decisions in one batched forward. The results do not depend on it (only
+            the speed and memory do).
     """
 
     feeder: str = EnvConfig.feeder
@@ -62,6 +65,7 @@ class EvalConfig:
     preset: str = "v2"
     fleet: tuple[tuple[str, int], ...] = ()
     protection: str | None = None
+    batch_envs: int = 8
 
     def __post_init__(self):
         if isinstance(self.methods, str):
@@ -102,6 +106,8 @@ class EvalConfig:
             raise ValueError(f"EvalConfig.workers = {self.workers!r}: must be an integer >= 1")
         if not _is_int(self.torch_threads) or self.torch_threads < 1:
             raise ValueError(f"EvalConfig.torch_threads = {self.torch_threads!r}: must be an integer >= 1")
+        if not _is_int(self.batch_envs) or not 1 <= self.batch_envs <= 256:
+            raise ValueError(f"EvalConfig.batch_envs = {self.batch_envs!r}: must be an integer in [1, 256]")
         if (not isinstance(self.horizon_h, (int, float)) or isinstance(self.horizon_h, bool)
                 or not math.isfinite(self.horizon_h) or self.horizon_h <= 0):
             raise ValueError(f"EvalConfig.horizon_h = {self.horizon_h!r}: must be a finite number > 0")

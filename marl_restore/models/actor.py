@@ -1,4 +1,4 @@
-"""The crew actor: pair scores over components and switches plus HOLD / RETURN, and masking."""
+"""The crew actor: pair scores over components, switches, fuses, sections and road segments plus HOLD / RETURN, and masking."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import torch
 from torch import Tensor, nn
 from torch.distributions import Categorical
 
-from .graph import PAIR_COLUMNS, SWITCH_DIM
+from . import rows
+from .graph import EDGE_ATTR_DIM, NODE_DIMS, PAIR_COLUMNS, TARGET_KINDS
 
 __all__ = ["CrewActor", "PairScorer", "assemble_actions", "masked_logits", "masked_distribution", "select_actions"]
 
@@ -40,25 +41,38 @@ class PairScorer(nn.Module):
         z = torch.relu(self.lin2(torch.relu(z)))
         return self.out(z).squeeze(-1)
 
+    def forward_stack(self, ctx: Tensor, emb: Tensor, pair: Tensor) -> Tensor:
+        """Stacked form: ``ctx`` (B, ctx_dim), ``emb`` (N, B, emb_dim), ``pair`` (N, B, pair_dim) -> (N, B)."""
+        z = (rows.linear(ctx, self.lin_ctx.weight, self.lin_ctx.bias)[None] + rows.linear(emb, self.lin_emb.weight)
+             + rows.linear(pair, self.lin_pair.weight))
+        z = rows.linear(z.relu_(), self.lin2.weight, self.lin2.bias).relu_()  # in place: fresh outputs
+        return rows.linear(z, self.out.weight, self.out.bias).squeeze(-1)
+
     def __repr__(self) -> str:
         return (f"{self.__class__.__name__}(ctx={self.ctx_dim}, emb={self.emb_dim}, pair={self.pair_dim}, "
                 f"hidden={self.hidden})")
 
 
 class CrewActor(nn.Module):
-    r"""Scores the acting crew's actions.
+    r"""Scores the acting crew's actions, in the env's action layout.
 
     * (crew, component): :class:`PairScorer` over [crew context, component embedding, the
       component's travel_10h, est_repair_12h, value_mw, critical, reachable].
-    * (crew, switch): a second :class:`PairScorer` over [crew context, embedding of the switch's
-      component, the switch features (closed, operable, claimed, travel_10h and the gains of operating it)].
+    * (crew, switch), (crew, fuse), (crew, section): one :class:`PairScorer` per kind over [crew
+      context, embedding of the target's component (zeros where it has none), the target's block
+      with its has-a-component flag] (:data:`~.graph.TARGET_KINDS`: operate a switch, re-fuse a
+      fuse, patrol a section).
+    * (crew, road segment): a :class:`PairScorer` over [crew context, the raw features of the
+      segment's two end nodes, the ``road_edge`` block] (clear the road).
     * HOLD, RETURN: an MLP on the crew context.
 
     The crew context is ``[acting crew embedding (H), its GRU state (G)]``.
 
-    Shapes: ``ctx`` (B, H + G); ``comp_emb`` (N_c, H), ``comp_x`` (N_c, 21), ``comp_batch`` (N_c,);
-    ``sw_emb`` (N_s, H), ``sw_x`` (N_s, 7), ``sw_batch`` (N_s,) -> ``comp_logits`` (N_c,),
-    ``sw_logits`` (N_s,), ``special`` (B, 2).
+    Shapes (one batch of B graphs): ``ctx`` (B, H + G); ``comp_emb`` (N_c, H), ``comp_x``
+    (N_c, NODE_DIMS["component"]), ``comp_batch`` (N_c,); ``targets`` kind -> (emb (D, H), x (D, dim + 1),
+    batch (D,)); ``segments`` (end features (E, 2 * road dim), x (E, EDGE_ATTR_DIM), batch (E,)) ->
+    per-kind logits in the layout's order ``[components, switches, fuses, sections, segments]`` and
+    ``special`` (B, 2).
     """
 
     def __init__(self, hidden: int = 64, ctx_dim: int | None = None, mlp_hidden: int | None = None):
@@ -68,22 +82,46 @@ class CrewActor(nn.Module):
         self.hidden, self.ctx_dim = hidden, ctx_dim
         self.register_buffer("pair_cols", torch.tensor(PAIR_COLUMNS), persistent=False)
         self.comp = PairScorer(ctx_dim, hidden, len(PAIR_COLUMNS), mlp_hidden)
-        self.switch = PairScorer(ctx_dim, hidden, SWITCH_DIM, mlp_hidden)
+        self.targets = nn.ModuleDict({kind: PairScorer(ctx_dim, hidden, dim + 1, mlp_hidden)
+                                      for kind, _, dim in TARGET_KINDS})
+        self.segment = PairScorer(ctx_dim, 2 * NODE_DIMS["road"], EDGE_ATTR_DIM, mlp_hidden)
         self.special = nn.Sequential(nn.Linear(ctx_dim, mlp_hidden), nn.ReLU(), nn.Linear(mlp_hidden, 2))
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
         self.comp.reset_parameters()
-        self.switch.reset_parameters()
+        self.segment.reset_parameters()
+        for m in self.targets.values():
+            m.reset_parameters()
         for m in self.special:
             if hasattr(m, "reset_parameters"):
                 m.reset_parameters()
 
-    def forward(self, ctx: Tensor, comp_emb: Tensor, comp_x: Tensor, comp_batch: Tensor, sw_emb: Tensor,
-                sw_x: Tensor, sw_batch: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        comp_logits = self.comp(ctx, comp_emb, comp_x.index_select(1, self.pair_cols), comp_batch)
-        sw_logits = self.switch(ctx, sw_emb, sw_x, sw_batch) if sw_emb.shape[0] else comp_emb.new_zeros(0)
-        return comp_logits, sw_logits, self.special(ctx)
+    def forward(self, ctx: Tensor, comp_emb: Tensor, comp_x: Tensor, comp_batch: Tensor, targets: dict,
+                segments: tuple) -> tuple[list[Tensor], Tensor]:
+        out = [self.comp(ctx, comp_emb, comp_x.index_select(1, self.pair_cols), comp_batch)]
+        for kind, _, _ in TARGET_KINDS:
+            emb, x, batch = targets[kind]
+            out.append(self.targets[kind](ctx, emb, x, batch) if emb.shape[0] else comp_emb.new_zeros(0))
+        ends, x, batch = segments
+        out.append(self.segment(ctx, ends, x, batch) if ends.shape[0] else comp_emb.new_zeros(0))
+        return out, self.special(ctx)
+
+    def forward_stack(self, ctx: Tensor, comp_emb: Tensor, comp_x: Tensor, targets: dict, segments: tuple) -> Tensor:
+        """Stacked form (one feeder): ``ctx`` (B, H + G), ``comp_emb`` (N_c, B, H), ``comp_x``
+        (N_c, B, NODE_DIMS["component"]), ``targets`` kind -> (emb (D, B, H), x (D, B, dim + 1)),
+        ``segments`` (ends (E, B, 2 * road dim), x (E, B, EDGE_ATTR_DIM)) -> logits (B, n_actions) in
+        the env's action layout."""
+        parts = [self.comp.forward_stack(ctx, comp_emb, comp_x.index_select(-1, self.pair_cols)).T]
+        for kind, _, _ in TARGET_KINDS:
+            emb, x = targets[kind]
+            if emb.shape[0]:
+                parts.append(self.targets[kind].forward_stack(ctx, emb, x).T)
+        ends, x = segments
+        if ends.shape[0]:
+            parts.append(self.segment.forward_stack(ctx, ends, x).T)
+        parts.append(rows.mlp(self.special, ctx))
+        return torch.cat(parts, 1)
 
     def __repr__(self) -> str:
         return f"{self.__class__.__name__}(hidden={self.hidden}, ctx_dim={self.ctx_dim})"
@@ -93,28 +131,33 @@ def _ptr(counts: Tensor) -> Tensor:
     return torch.cumsum(counts, 0) - counts
 
 
-def assemble_actions(comp_logits: Tensor, comp_batch: Tensor, n_comp: Tensor, sw_logits: Tensor, sw_batch: Tensor,
-                     n_sw: Tensor, special: Tensor, flat_mask: Tensor | None = None
+def assemble_actions(blocks: list[tuple[Tensor, Tensor, Tensor]], special: Tensor, flat_mask: Tensor | None = None
                      ) -> tuple[Tensor, Tensor, Tensor]:
-    """Lay scores out per graph as the env's actions ``[components..., switches..., HOLD, RETURN]``.
+    """Lay scores out per graph as the env's actions ``[block 0..., block 1..., ..., HOLD, RETURN]``.
+
+    Args:
+        blocks: per action kind in layout order, ``(logits (N,), batch (N,), counts (B,))`` with the
+            nodes of each graph contiguous and in order.
+        special: (B, 2) the HOLD and RETURN logits.
+        flat_mask: (sum A_b,) the graphs' action masks concatenated.
 
     Returns ``logits`` (B, A_max) (padding 0), ``mask`` (B, A_max) bool (padding False; from
-    ``flat_mask`` (sum A_b,) when given, else all real actions True) and ``lengths`` (B,) = A_b.
+    ``flat_mask`` when given, else all real actions True) and ``lengths`` (B,) = A_b.
     """
     B = special.shape[0]
-    lengths = n_comp + n_sw + 2
+    lengths = sum((c for _, _, c in blocks), torch.zeros(B, dtype=torch.long)) + 2
     A = int(lengths.max()) if B else 0
     logits = special.new_zeros(B, A)
-    c_local = torch.arange(comp_batch.shape[0]) - _ptr(n_comp)[comp_batch]
-    logits = logits.index_put((comp_batch, c_local), comp_logits)
-    if sw_batch.numel():
-        s_local = torch.arange(sw_batch.shape[0]) - _ptr(n_sw)[sw_batch] + n_comp[sw_batch]
-        logits = logits.index_put((sw_batch, s_local), sw_logits)
-    rows = torch.arange(B)
-    hold = n_comp + n_sw
-    logits = logits.index_put((rows, hold), special[:, 0]).index_put((rows, hold + 1), special[:, 1])
+    offset = torch.zeros(B, dtype=torch.long)
+    for lg, batch, counts in blocks:
+        if batch.numel():
+            local = torch.arange(batch.shape[0]) - _ptr(counts)[batch] + offset[batch]
+            logits = logits.index_put((batch, local), lg)
+        offset = offset + counts
+    rows_ = torch.arange(B)
+    logits = logits.index_put((rows_, offset), special[:, 0]).index_put((rows_, offset + 1), special[:, 1])
     mask = torch.zeros(B, A, dtype=torch.bool)
-    r = torch.repeat_interleave(rows, lengths)
+    r = torch.repeat_interleave(rows_, lengths)
     cols = torch.arange(r.shape[0]) - _ptr(lengths)[r]
     mask[r, cols] = True if flat_mask is None else flat_mask.to(torch.bool)
     return logits, mask, lengths

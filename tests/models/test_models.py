@@ -13,11 +13,12 @@ torch.set_num_threads(1)
 
 # ---------------------------------------------------------------- a hand-made 4-bus feeder
 # buses 0-1-2, 1-3; components: c0..c2 on the three branches (c2 is the switch), c3, c4 service
-# transformers at buses 2 and 3; roads: 5 nodes, 5 segments; K = 2 crews.
-N_BUS, N_COMP, N_ROAD, N_SW, K = 4, 5, 5, 1, 2
+# transformers at buses 2 and 3; a fuse on c1; sections 0 (no component) and 1 (c0 first);
+# roads: 5 nodes, 5 segments; K = 2 crews.
+N_BUS, N_COMP, N_ROAD, N_SW, N_FUSE, N_SEC, K = 4, 5, 5, 1, 1, 2, 2
 BRANCHES = np.array([[0, 1], [1, 2], [1, 3]]).T
 SEGMENTS = np.array([[0, 1], [1, 2], [2, 3], [3, 4], [1, 4]]).T
-N_ACT = N_COMP + N_SW + 2
+N_ACT = N_COMP + N_SW + N_FUSE + N_SEC + SEGMENTS.shape[1] + 2
 
 
 def tiny_edges():
@@ -26,17 +27,20 @@ def tiny_edges():
             ("component", "on", "bus"): cb,
             ("component", "at", "road"): np.stack([np.arange(N_COMP), np.arange(N_COMP)]),
             ("road", "segment", "road"): np.concatenate([SEGMENTS, SEGMENTS[::-1]], 1),
-            ("switch", "is", "component"): np.array([[0], [2]])}
+            ("switch", "is", "component"): np.array([[0], [2]]), ("fuse", "is", "component"): np.array([[0], [1]]),
+            ("section", "is", "component"): np.array([[0, 1], [-1, 0]])}
 
 
 def tiny_obs(seed=0):
     rng = np.random.default_rng(seed)
     f = lambda *s: rng.random(s).astype(np.float32)  # noqa: E731
     obs = {"bus": f(N_BUS, len(FEATURES["bus"])), "component": f(N_COMP, len(FEATURES["component"])),
-           "road": f(N_ROAD, 3), "road_edge": f(SEGMENTS.shape[1], 3), "switch": f(N_SW, len(FEATURES["switch"])),
+           "road": f(N_ROAD, 3), "road_edge": f(SEGMENTS.shape[1], len(FEATURES["road_edge"])),
+           "switch": f(N_SW, len(FEATURES["switch"])), "fuse": f(N_FUSE, len(FEATURES["fuse"])),
+           "section": f(N_SEC, len(FEATURES["section"])),
            "crew": f(K, len(FEATURES["crew"])), "crew_node": np.array([0, 3], np.float32),
            "global": f(len(FEATURES["global"]))}
-    mask = np.array([1, 0, 1, 0, 1, 1, 1, 0], np.int8)
+    mask = np.array([1, 0, 1, 0, 1, 1, 1, 0, 1, 0, 0, 1, 0, 0, 1, 0], np.int8)
     return {"observation": obs, "action_mask": mask}
 
 
@@ -68,17 +72,27 @@ def test_build_tiny_graph_validates_with_shapes():
     assert d["road"].x.shape == (N_ROAD, 3) and d["crew"].x.shape == (K, NODE_DIMS["crew"])
     assert d["crew"].self_index.tolist() == [1]
     assert d.global_x.shape == (1, len(FEATURES["global"])) and d.action_mask.shape == (N_ACT,)
-    # switch features appended on the switch's component only, plus the is-switch flag
+    # switch and fuse features appended on their components only, each with its flag
+    o = tiny_obs()["observation"]
     n = len(FEATURES["component"])
-    n_sw = len(FEATURES["switch"])
-    assert torch.equal(d["component"].x[2, n:n + n_sw], torch.from_numpy(tiny_obs()["observation"]["switch"][0]))
-    assert d["component"].x[:, -1].tolist() == [0, 0, 1, 0, 0]
+    n_sw, n_fu = len(FEATURES["switch"]), len(FEATURES["fuse"])
+    x = d["component"].x
+    assert torch.equal(x[2, n:n + n_sw], torch.from_numpy(o["switch"][0]))
+    assert x[:, n + n_sw].tolist() == [0, 0, 1, 0, 0] and not x[[0, 1, 3, 4], n:n + n_sw].any()
+    f0 = n + n_sw + 1
+    assert torch.equal(x[1, f0:f0 + n_fu], torch.from_numpy(o["fuse"][0]))
+    assert x[:, -1].tolist() == [0, 1, 0, 0, 0] and x.shape[1] == f0 + n_fu + 1
+    # targets: their block and a has-a-component flag; section 0 has none
+    assert torch.equal(d["section"].x[:, :-1], torch.from_numpy(o["section"])) and d["section"].x[:, -1].tolist() == [0, 1]
+    assert d["section", "is", "component"].edge_index.tolist() == [[0, 1], [0, 0]]
+    assert d["fuse"].x[:, -1].tolist() == [1] and d["switch"].x[:, -1].tolist() == [1]
+    assert d["segment", "to", "road"].edge_index[1].tolist() == SEGMENTS[1].tolist()
     # reverse edges and dynamic crew edges
     assert torch.equal(d["bus", "rev_on", "component"].edge_index, d["component", "on", "bus"].edge_index.flip(0))
     assert d["crew", "at", "road"].edge_index.tolist() == [[0, 1], [0, 3]]
     assert torch.equal(d["road", "rev_at", "crew"].edge_index, d["crew", "at", "road"].edge_index.flip(0))
     ea = d["road", "segment", "road"].edge_attr
-    assert ea.shape == (10, 3) and torch.equal(ea[:5], ea[5:])
+    assert ea.shape == (10, len(FEATURES["road_edge"])) and torch.equal(ea[:5], ea[5:])
 
 
 @pytest.mark.parametrize("conv", ["sage", "gatv2"])
