@@ -111,9 +111,11 @@ def _mean_ens(toy_feeder, method, seeds, **kw):
 
 def test_smoke_mappo_beats_random(toy_feeder, tmp_path):
     """BC warm start from switch-greedy + two PPO updates beat random on six validation scenarios."""
+    # v2 rules: a blown fuse stays open until a crew re-fuses it, a rare label (about 1 in 30), so the
+    # clone needs a few more passes than under the 0.2 rules (random: 90.1 MWh, the expert 72.0)
     cfg = TrainConfig(feeders=(toy_feeder,), crews=(2,), family="hurricane", updates=2, episodes_per_update=4,
-                      workers=0, epochs=4, minibatch_size=64, hidden=32, layers=2, gru_hidden=32, lr=1e-3,
-                      eval_every=2, eval_scenarios=6, horizon_h=96.0, bc_warmstart_updates=2, seed=0)
+                      workers=0, epochs=8, minibatch_size=64, hidden=32, layers=2, gru_hidden=32, lr=3e-3,
+                      eval_every=2, eval_scenarios=6, horizon_h=96.0, bc_warmstart_updates=4, seed=0)
     best = train(cfg, tmp_path / "smoke", progress=False)
     seeds = split_seeds("validation", 6)
     mappo = _mean_ens(toy_feeder, "mappo", seeds, checkpoint=str(best))
