@@ -210,8 +210,14 @@ def test_static_graph_edges(sim, feeder):
     g = ObservationBuilder(sim).graph_edges()
     assert set(g) == {("bus", "feeder", "bus"), ("component", "on", "bus"), ("component", "at", "road"),
                       ("road", "segment", "road"), ("switch", "is", "component"), ("fuse", "is", "component"),
-                      ("section", "at", "bus")}
+                      ("section", "at", "bus"), ("section", "is", "component")}
     assert g[("fuse", "is", "component")].shape == (2, 0)  # this feeder has no fuse
+    # the component standing for each section: its first (-1 for a section without any)
+    first = g[("section", "is", "component")]
+    topo = feeder.topology
+    for p, c in first.T.tolist():
+        in_p = np.flatnonzero(topo.comp_section == p)
+        assert c == (int(in_p[0]) if len(in_p) else -1)
     heads = g[("section", "at", "bus")]
     assert {feeder.buses[b].name for b in heads[1]} == {"S", "A", "B", "D"}  # the bus nearest the source of each
     assert all(a.dtype == np.int64 and a.shape[0] == 2 for a in g.values())
