@@ -65,6 +65,25 @@ class _ReachInfo:
     component: np.ndarray   # component of each section over the closed devices
 
 
+def _components(n: int, a: list[int], b: list[int]) -> np.ndarray:
+    """Connected-component label (0..c-1, in order of first appearance) of each of ``n`` nodes over
+    the undirected edges ``a[i] - b[i]`` (union-find: a few dozen edges, no sparse matrix to build)."""
+    root = list(range(n))
+
+    def find(x: int) -> int:
+        while root[x] != x:
+            root[x] = root[root[x]]
+            x = root[x]
+        return x
+
+    for u, v in zip(a, b):
+        ru, rv = find(u), find(v)
+        if ru != rv:
+            root[max(ru, rv)] = min(ru, rv)
+    label: dict[int, int] = {}
+    return np.array([label.setdefault(find(x), len(label)) for x in range(n)], np.int64)
+
+
 class Topology:
     """Sections and devices of one feeder; see the module docstring."""
 
@@ -200,8 +219,9 @@ class Topology:
                     order.append(t)
                     queue.append(t)
         out = (reached, parent, order)
-        if len(self._reach_cache) < 4096:
-            self._reach_cache[key] = out
+        if len(self._reach_cache) >= 4096:  # bounded: a long run sees many configurations
+            self._reach_cache.clear()
+        self._reach_cache[key] = out
         return out
 
     def subtrees(self, switch_closed: np.ndarray, blown: np.ndarray | None = None) -> dict[int, np.ndarray]:
@@ -295,12 +315,11 @@ class Topology:
             else:
                 tout[x] = clock
         closed = self._device_closed(sw, blown)
-        e = self.device_sections[closed]
-        adj = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)) if len(e) else sp.csr_matrix((n, n))
-        component = connected_components(adj, directed=False)[1].astype(np.int64)
+        component = _components(n, self._dev_a[closed].tolist(), self._dev_b[closed].tolist())
         info = _ReachInfo(reached, trip_of, tin, tout, by_tin, component)
-        if len(self._info_cache) < 4096:
-            self._info_cache[key] = info
+        if len(self._info_cache) >= 4096:  # bounded: a long run sees many configurations
+            self._info_cache.clear()
+        self._info_cache[key] = info
         return info
 
     def energized_sections(self, faulted_sections: Iterable[int], switch_closed: np.ndarray,
@@ -367,13 +386,11 @@ class Topology:
     def is_radial(self, switch_closed: np.ndarray, blown: np.ndarray | None = None) -> bool:
         """Whether the closed-device section graph is a forest."""
         closed = self._device_closed(np.asarray(switch_closed, bool), blown)
-        e = self.device_sections[closed]
-        n = self.n_sections
-        if len(e) == 0:
+        n_edges = int(closed.sum())
+        if n_edges == 0:
             return True
-        adj = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-        n_comp = connected_components(adj, directed=False)[0]
-        return len(e) == n - n_comp
+        component = self._info(switch_closed, blown).component  # cached per configuration
+        return n_edges == self.n_sections - (int(component.max()) + 1)
 
     def switch_states_array(self, states: Mapping[str, bool] | np.ndarray | None) -> np.ndarray:
         if states is None:

@@ -20,6 +20,13 @@ from ..grid.supply_tree import supply_tree
 
 __all__ = ["NetworkState", "limits_ok"]
 
+_TRUE = ("damaged", "switch_closed", "blown")
+_KNOWN = ("known", "switch_closed", "blown")
+#: the state each cached view of :class:`NetworkState` is a function of
+_DEPENDS = {"sections_on": _TRUE, "isolated": _TRUE, "blocked": _TRUE, "expected_on": _KNOWN, "value": _KNOWN,
+            "section_gain": _KNOWN, "fuse_ok": _KNOWN, "fuse_gain": _KNOWN,
+            "switch_ok": _KNOWN + ("working",), "switch_gain": _KNOWN + ("working",)}
+
 
 def limits_ok(feeder, switch_closed, load_served, bus_energized, limits, open_branches=None) -> bool:
     """LinDistFlow limits of the energized part only (de-energized capacitors inject nothing).
@@ -60,6 +67,7 @@ class NetworkState:
         self.version = 0
         self._state = None
         self._cache: dict[str, tuple[int, object]] = {}
+        self._starve_memo: dict[bytes, bool] = {}
         self.total_kw = float(self.topo.load_kw.sum())
 
     def reset(self, damaged: np.ndarray, known: np.ndarray) -> None:
@@ -78,11 +86,17 @@ class NetworkState:
         self._state = None
 
     def _cached(self, name: str, fn):
+        """``fn()``, recomputed only when what it depends on changed (:data:`_DEPENDS`): the network
+        version moves with every change, and a value whose inputs are the same again is reused."""
         hit = self._cache.get(name)
         if hit is not None and hit[0] == self.version:
-            return hit[1]
+            return hit[2]
+        key = b"|".join(getattr(self, a).tobytes() for a in _DEPENDS[name])
+        if hit is not None and hit[1] == key:
+            self._cache[name] = (self.version, key, hit[2])
+            return hit[2]
         out = fn()
-        self._cache[name] = (self.version, out)
+        self._cache[name] = (self.version, key, out)
         return out
 
     @property
@@ -359,11 +373,44 @@ class NetworkState:
         if not self.limits.phase_check:
             return False
         blown = self._blown if blown is None else blown
-        on = self.topo.reach(switch_closed, blown)[0][self.topo.bus_section]
+        sw = np.asarray(switch_closed, bool)
+        # it depends on the configuration only (not on the damage): memoized per configuration
+        key = sw.tobytes() + (b"" if blown is None else b"|" + np.asarray(blown, bool).tobytes())
+        hit = self._starve_memo.get(key)
+        if hit is not None:
+            return hit
+        on = self.topo.reach(sw, blown)[0][self.topo.bus_section]
+        base = self._starved_buses(sw)
         if int(on.sum()) <= 1:
-            return False
-        open_br = self.topo.fuse_branch[np.asarray(blown, bool)] if blown is not None else None
-        return bool(supply_tree(self.feeder, on, switch_closed, open_br).starved.any())
+            out = False
+        elif base is not None:  # radial with every fuse in: a bus's supply path is the same in any subtree
+            out = bool((base & on).any())
+        else:
+            open_br = self.topo.fuse_branch[np.asarray(blown, bool)] if blown is not None else None
+            out = bool(supply_tree(self.feeder, on, sw, open_br).starved.any())
+        if len(self._starve_memo) >= 8192:
+            self._starve_memo.clear()
+        self._starve_memo[key] = out
+        return out
+
+    def _starved_buses(self, sw: np.ndarray) -> np.ndarray | None:
+        """Per bus, starved under switch states ``sw`` with every fuse in (None when that
+        configuration is not radial). In a radial configuration each reached bus has one supply
+        path, the same in every configuration that only opens fuses of it, so one supply tree
+        answers the phase check of every re-fusing under these switch states."""
+        key = b"base|" + sw.tobytes()
+        if key in self._starve_memo:
+            return self._starve_memo[key]
+        topo = self.topo
+        out = None
+        if topo.is_radial(sw):
+            on = topo.reach(sw)[0][topo.bus_section]
+            out = np.zeros(self.feeder.n_buses, bool)
+            if int(on.sum()) > 1:
+                tree = supply_tree(self.feeder, on, sw)
+                out[tree.on_idx] = tree.starved
+        self._starve_memo[key] = out
+        return out
 
     def _known_served_kw(self, switch_closed: np.ndarray) -> tuple[float, float]:
         """(all, critical) kW served under the known damage with the given switch states."""
