@@ -17,7 +17,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .workers import install_sigterm_as_interrupt, set_torch_threads
+from .workers import (BACKENDS, BackendUnavailable, check_backend, import_ray, install_sigterm_as_interrupt,
+                      set_torch_threads)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Post-storm distribution restoration with multi-agent RL.")
@@ -49,6 +50,16 @@ def _writable_dir(folder: Path, option: str, shown: Path | None = None) -> Path:
     if not os.access(probe, os.W_OK | os.X_OK):
         fail(f"{option} {shown}: {probe} is not writable")
     return folder
+
+
+def _backend(backend: str, address: str | None) -> None:
+    """Check --backend and --address before any work; with ray, that Ray is installed."""
+    try:
+        check_backend(backend, address, "--backend", "--address")
+        if backend == "ray":
+            import_ray()
+    except (ValueError, BackendUnavailable) as exc:
+        fail(str(exc))
 
 
 def _feeder(name: str):
@@ -304,7 +315,7 @@ def train(
     updates: int = typer.Option(100, min=1, help="PPO updates"),
     out: Path = typer.Option(Path("runs/mappo"), help="run directory (config, command line, TensorBoard, checkpoints)"),
     resume: bool = typer.Option(False, help="continue the run in --out from its last checkpoint"),
-    workers: int = typer.Option(2, min=0, help="rollout worker processes (0: in-process)"),
+    workers: int = typer.Option(2, min=0, help="rollout worker processes (0: in-process; --backend ray: Ray actors)"),
     episodes_per_update: int = typer.Option(8, min=1, help="episodes collected per update"),
     bc_warmstart_updates: int = typer.Option(0, min=0, help="behaviour-cloning iterations from --expert first"),
     expert: str = typer.Option("switch-greedy", help="heuristic imitated by the warm start: switch-greedy | greedy-value | travel-aware"),
@@ -321,11 +332,15 @@ def train(
     rollout_envs: int = typer.Option(8, min=1, help="episodes each rollout worker plays at once (one batched forward)"),
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads of the learner (rollout workers use 1)"),
     device: str = typer.Option("cpu", help="learner device: cpu, or cuda / cuda:N when a GPU is present"),
+    backend: str = typer.Option("local", help=f"where the rollouts run: {' | '.join(BACKENDS)} (ray: rollout workers as Ray actors)"),
+    address: Optional[str] = typer.Option(None, help="with --backend ray: auto | ray://host:port | host:port "
+                                                      "(default: start a local Ray with --workers CPUs)"),
 ) -> None:
     """Train the shared GNN policy with MAPPO; keeps the best validation checkpoint."""
     from .models.checkpoint import CheckpointError  # lazy: loads torch
     from .train.cli import train_cli
 
+    _backend(backend, address)
     try:
         best = train_cli(out=out, feeder=feeder, crews=crews, resume=resume, command=" ".join(sys.argv),
                          init_from=str(init_from) if init_from else None, family=family, updates=updates,
@@ -333,8 +348,9 @@ def train(
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
                          eval_scenarios=eval_scenarios, horizon_h=horizon_h, expert=expert, dagger=dagger, lr=lr,
                          entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0,
-                         value_coef=value_coef, rollout_envs=rollout_envs, torch_threads=torch_threads, device=device)
-    except (ValueError, FileExistsError, FileNotFoundError, CheckpointError) as exc:
+                         value_coef=value_coef, rollout_envs=rollout_envs, torch_threads=torch_threads, device=device,
+                         backend=backend, address=address)
+    except (ValueError, FileExistsError, FileNotFoundError, CheckpointError, BackendUnavailable) as exc:
         fail(str(exc))
     console.print(f"best checkpoint: {best}")
 
@@ -347,7 +363,7 @@ def eval_cmd(
     family: str = typer.Option("mixed", help="mixed | hurricane | flood | combined | shifted"),
     scenarios: int = typer.Option(300, min=1, help="number of scenarios (first seeds of the split)"),
     split: str = typer.Option("test", help="train | validation | test"),
-    workers: int = typer.Option(2, min=1, help="parallel worker processes"),
+    workers: int = typer.Option(2, min=1, help="parallel worker processes (--backend ray: CPUs of the local Ray)"),
     out: Path = typer.Option(Path("runs/eval"), help="folder for results.csv, run.json, tables and plots"),
     record_dir: Optional[Path] = typer.Option(None, help="record every episode as a replay file in this folder"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
@@ -359,17 +375,21 @@ def eval_cmd(
     preset: str = typer.Option("v2", help="simulator rules: v2 | paper (12 h shifts, line crews, the 0.2 rules)"),
     fleet: str = typer.Option("", help="crew types, e.g. line=4,tree=1,assess=1 (default: the preset's mix for --crews)"),
     protection: Optional[str] = typer.Option(None, help="sectionalizing | published (default: the feeder's setting)"),
+    backend: str = typer.Option("local", help=f"where the episodes run: {' | '.join(BACKENDS)} (ray: pip install -e \".[ray]\")"),
+    address: Optional[str] = typer.Option(None, help="with --backend ray: auto | ray://host:port | host:port "
+                                                      "(default: start a local Ray with --workers CPUs)"),
 ) -> None:
     """Run every method on exactly the same scenarios and report Table II-style statistics.
 
     Add ``hindsight`` to --methods for the hindsight incumbent and bound (a hindsight-bound row and
     a gap-to-bound column)."""
-    from .eval import EvalConfig, evaluate, save_results
+    from .eval import EvalConfig, TaskError, evaluate, save_results
     from .eval.report import format_frame, format_table
     from .eval.stats import format_paired, iqm_table, paired_comparison, per_family_table, summary_table
 
     if html and record_dir is None:
         fail("--html writes a viewer beside each replay: give --record-dir too")
+    _backend(backend, address)
     started = time.time()
     names = tuple(m.strip() for m in methods.split(",") if m.strip())
     _writable_dir(out, "--out")
@@ -383,8 +403,7 @@ def eval_cmd(
     cfg = EvalConfig(feeder=feeder, n_crews=crews, methods=names, family=family, n_scenarios=scenarios, split=split,
                      workers=workers, horizon_h=horizon_h, record_dir=str(record_dir) if record_dir else None,
                      policy_options=options, torch_threads=torch_threads, preset=_preset(preset), fleet=fleet_t,
-                     protection=protection,
-                     batch_envs=batch_envs)
+                     protection=protection, batch_envs=batch_envs, backend=backend, address=address)
     try:
         cfg.validate()
     except ValueError as exc:
@@ -393,8 +412,11 @@ def eval_cmd(
     partial = out / "results.partial.jsonl"
     try:
         df = evaluate(cfg, progress=True, partial=partial, resume=resume)
-    except ValueError as exc:
+    except (ValueError, BackendUnavailable) as exc:
         fail(str(exc))
+    except TaskError as exc:
+        fail(f"{exc}. The other episodes are kept in {partial}: fix the cause and run the same command with "
+             "--resume", code=1)
     except KeyboardInterrupt:
         fail(f"interrupted; the finished episodes are kept in {partial}: run the same command with --resume to "
              "continue", code=130)

@@ -6,7 +6,7 @@ envs and records replays with :mod:`marl_restore.replay`.
 
 from .config import EvalConfig, scenario_list
 from .results import save_results
-from .runner import KEY_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, deterministic_columns, evaluate
+from .runner import KEY_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, TaskError, deterministic_columns, evaluate
 
-__all__ = ["EvalConfig", "KEY_COLUMNS", "METRIC_COLUMNS", "TIMING_COLUMNS", "deterministic_columns", "evaluate",
-           "save_results", "scenario_list"]
+__all__ = ["EvalConfig", "KEY_COLUMNS", "METRIC_COLUMNS", "TIMING_COLUMNS", "TaskError", "deterministic_columns",
+           "evaluate", "save_results", "scenario_list"]

@@ -12,6 +12,7 @@ from ..grid.loader import builtin_feeders
 from ..hazards.families import SPLITS, check_family, check_split, mixed_family, split_seeds
 from ..policies import available_policies
 from ..sim.config import MAX_CREWS, PRESETS, SimConfig
+from ..workers import check_backend
 
 __all__ = ["EvalConfig", "scenario_list", "MAX_SCENARIOS"]
 
@@ -34,7 +35,8 @@ class EvalConfig:
         family: a scenario family, or ``"mixed"`` (hurricane, flood, combined, shifted in equal shares).
         n_scenarios: number of scenarios: the first ``n_scenarios`` seeds of ``split`` after ``seed_offset``.
         split: seed split (train, validation, test).
-        workers: worker processes (1 runs in-process).
+        workers: worker processes (1 runs in-process); with the ``ray`` backend, the CPUs of the
+            local Ray it starts (a running Ray, or one at ``address``, brings its own CPUs).
         horizon_h: episode horizon in hours.
         seed_offset: index of the first seed within the split.
         record_dir: when set, one replay file per episode is written there.
@@ -48,6 +50,11 @@ class EvalConfig:
         batch_envs: episodes each worker plays at once in lockstep; a learned policy acts on all
             their pending decisions in one batched forward. The results do not depend on it (only
             the speed and memory do).
+        backend: where the tasks run: ``"local"`` (worker processes on this machine) or ``"ray"``
+            (Ray tasks, on a local Ray or the cluster at ``address``; needs the ``ray`` extra). The
+            results do not depend on it.
+        address: with ``backend="ray"``, the cluster to join: ``"auto"`` (the one this node
+            belongs to), ``"ray://host:port"`` (Ray Client) or ``"host:port"``; None: a local Ray.
     """
 
     feeder: str = EnvConfig.feeder
@@ -66,6 +73,8 @@ class EvalConfig:
     fleet: tuple[tuple[str, int], ...] = ()
     protection: str | None = None
     batch_envs: int = 8
+    backend: str = "local"
+    address: str | None = None
 
     def __post_init__(self):
         if isinstance(self.methods, str):
@@ -123,6 +132,7 @@ class EvalConfig:
                 raise ValueError(f"EvalConfig.policy_options[{m!r}] = {opts!r}: must map argument name -> value")
         if self.preset not in PRESETS:
             raise ValueError(f"EvalConfig.preset = {self.preset!r}: choose one of {', '.join(PRESETS)}")
+        check_backend(self.backend, self.address, "EvalConfig.backend =", "EvalConfig.address =")
         self.env_config().validate()
         return self
 

@@ -24,10 +24,11 @@ from ..grid.loader import load_feeder
 from ..envs.restore_env import env as make_env
 from ..policies import METRICS, TIMING_METRICS, EpisodeJob, make_policy, policy_class, policy_module, run_episodes
 from ..replay.recorder import RecordingEnv
-from ..workers import WorkerPool, set_torch_threads
+from ..workers import RayPool, TaskFailure, WorkerPool, set_torch_threads
 from .config import EvalConfig, scenario_list
 
-__all__ = ["evaluate", "add_bound_rows", "BOUND_METHOD", "PartialResults", "TIMING_COLUMNS", "KEY_COLUMNS", "METRIC_COLUMNS", "deterministic_columns"]
+__all__ = ["evaluate", "add_bound_rows", "BOUND_METHOD", "PartialResults", "TaskError", "TIMING_COLUMNS", "KEY_COLUMNS",
+           "METRIC_COLUMNS", "deterministic_columns"]
 
 #: identifying columns of each row, in order
 KEY_COLUMNS = ("method", "feeder", "n_crews", "family", "seed", "scenario", "fingerprint")
@@ -103,6 +104,41 @@ def _chunks(tasks: list, workers: int, batch_envs: int, batched: set[str]) -> li
     return out
 
 
+class TaskError(RuntimeError):
+    """Episodes that failed twice (they were retried once): the message names each one's method and seed."""
+
+
+def _pool(cfg: EvalConfig, workers: int, modules: tuple[str, ...]):
+    """The worker pool of ``cfg.backend``."""
+    if cfg.backend == "ray":
+        return RayPool(num_cpus=cfg.workers, address=cfg.address, modules=modules, torch_threads=cfg.torch_threads)
+    return WorkerPool(workers if workers > 1 else 0, modules=modules, torch_threads=cfg.torch_threads)
+
+
+def _play(pool, cfg: EvalConfig, env_cfg: EnvConfig, chunks: list[list], played) -> None:
+    """Run ``chunks``, calling ``played(rows, n_tasks)`` as each ends. A chunk that fails (raises, or
+    its worker dies) is retried once, one episode per task, so the retry pins down the episode at
+    fault and the others of its chunk still count; what fails again raises :class:`TaskError`."""
+    failed: list = []
+    for j, res in pool.unordered(_run_chunk, [(cfg, env_cfg, c) for c in chunks], failures=True):
+        if isinstance(res, TaskFailure):
+            failed.append(chunks[j])
+        else:
+            played(res, len(chunks[j]))
+    if not failed:
+        return
+    retry = [[t] for c in failed for t in c]
+    bad = []
+    for j, res in pool.unordered(_run_chunk, [(cfg, env_cfg, c) for c in retry], failures=True):
+        if isinstance(res, TaskFailure):
+            m, i, s, f = retry[j][0]
+            bad.append(f"method {m!r} on seed {s} ({f}, scenario {i}): {res.error}")
+        else:
+            played(res, 1)
+    if bad:
+        raise TaskError(f"{len(bad)} episode(s) failed twice (retried once): " + "; ".join(sorted(bad)))
+
+
 def _progress() -> Progress:
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TimeElapsedColumn(), TimeRemainingColumn(), transient=False)
@@ -111,7 +147,7 @@ def _progress() -> Progress:
 def _config_key(cfg: EvalConfig) -> dict:
     """What must match for finished rows of an earlier run to count as this run's (not workers or output paths)."""
     d = asdict(cfg)
-    for k in ("workers", "record_dir", "torch_threads", "batch_envs"):
+    for k in ("workers", "record_dir", "torch_threads", "batch_envs", "backend", "address"):
         d.pop(k)
     d["methods"] = sorted(d["methods"])
     return json.loads(json.dumps(d, sort_keys=True, default=str))
@@ -191,22 +227,25 @@ def evaluate(cfg: EvalConfig, progress: bool = True, partial: str | Path | None 
         Path(cfg.record_dir).mkdir(parents=True, exist_ok=True)
     workers = min(cfg.workers, max(len(tasks), 1))
     batched = {m for m in cfg.methods if callable(getattr(policy_class(m), "act_batch", None))}
-    chunks = _chunks(tasks, workers, cfg.batch_envs, batched)
     modules = tuple(sorted({policy_module(m) for m in cfg.methods} - {""}))
     bar = _progress() if progress else None
     complete = False
     try:
-        with WorkerPool(workers if workers > 1 else 0, modules=modules, torch_threads=cfg.torch_threads) as pool:
+        with _pool(cfg, workers, modules) as pool:
+            chunks = _chunks(tasks, pool.slots if cfg.backend == "ray" else workers, cfg.batch_envs, batched)
             if bar is not None:
                 bar.start()
                 tid = bar.add_task(f"{cfg.feeder} K={cfg.n_crews} {cfg.family}", total=len(scenarios) * len(cfg.methods),
                                    completed=len(rows))
-            for j, chunk_rows in pool.unordered(_run_chunk, [(cfg, env_cfg, c) for c in chunks]):
+
+            def played(chunk_rows: list, n: int) -> None:
                 rows.extend(chunk_rows)
                 if store is not None:
                     store.add(chunk_rows)
                 if bar is not None:
-                    bar.advance(tid, len(chunks[j]))
+                    bar.advance(tid, n)
+
+            _play(pool, cfg, env_cfg, chunks, played)
         complete = True
     finally:
         if bar is not None:

@@ -8,6 +8,7 @@ from ..envs.config import EnvConfig, RewardWeights
 from ..hazards.families import check_family
 from ..policies.heuristics import EXPERTS
 from ..sim.config import MAX_CREWS, SimConfig
+from ..workers import check_backend
 
 __all__ = ["TrainConfig", "EXPERTS"]
 
@@ -65,6 +66,11 @@ class TrainConfig:
         torch_threads: torch intra-op threads of the learner process (rollout workers use one).
         device: where the learner runs its minibatches: ``"cpu"`` (default, the tested path) or
             ``"cuda"`` / ``"cuda:N"`` when a GPU is present (rollouts stay on the CPU).
+        backend: where the rollouts run: ``"local"`` (``workers`` spawned processes) or ``"ray"``
+            (one Ray actor per CPU of the cluster, the weights broadcast through Ray's object
+            store once per update; needs the ``ray`` extra). The results do not depend on it.
+        address: with ``backend="ray"``, the cluster to join (``"auto"``, ``"ray://host:port"``,
+            ``"host:port"``); None: a local Ray with ``workers`` CPUs.
     """
 
     feeders: tuple[str, ...] = (EnvConfig.feeder,)
@@ -104,6 +110,8 @@ class TrainConfig:
     dagger: bool = False
     torch_threads: int = 1
     device: str = "cpu"
+    backend: str = "local"
+    address: str | None = None
 
     # ------------------------------------------------------------------ checks
     def validate(self) -> "TrainConfig":
@@ -147,6 +155,9 @@ class TrainConfig:
         if not isinstance(self.device, str) or not (self.device == "cpu" or self.device == "cuda"
                                                     or (self.device.startswith("cuda:") and self.device[5:].isdigit())):
             bad("device", "must be 'cpu', 'cuda' or 'cuda:N'")
+        check_backend(self.backend, self.address, "TrainConfig.backend =", "TrainConfig.address =")
+        if self.backend == "ray" and self.address is None and self.workers < 1:
+            bad("workers", "must be >= 1 with backend 'ray' (the CPUs of the local Ray)")
         if not isinstance(self.dagger, bool):
             bad("dagger", "must be True or False")
         if self.expert not in EXPERTS:

@@ -40,7 +40,7 @@ __all__ = ["train", "RunningMeanStd", "RolloutBatch", "build_batch", "ppo_update
 
 #: TrainConfig fields that may change when resuming a run (everything else must match)
 RESUMABLE_CHANGES = ("updates", "workers", "rollout_envs", "eval_every", "eval_scenarios", "eval_crews", "torch_threads",
-                     "device")
+                     "device", "backend", "address")
 
 
 class RunningMeanStd:
@@ -288,7 +288,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
     if ck is not None and "rng" in ck["extra"]:  # every random stream continues where the saved run stopped
         _set_rng_state(rng, ck["extra"]["rng"])
         torch.set_rng_state(ck["extra"]["torch_rng"])
-    pool = RolloutPool(cfg.workers)
+    pool = RolloutPool(cfg.workers, backend=cfg.backend, address=cfg.address)
     bar = _progress(progress)
 
     def extra():

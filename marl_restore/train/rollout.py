@@ -32,7 +32,7 @@ from ..models.graph import builder_for, stack_observations
 from ..models.policy_net import RestorationPolicyNet
 from ..policies import EpisodeJob, env_info, make_policy, run_episodes
 from ..policies.learned import forward_groups
-from ..workers import WorkerPool
+from ..workers import RayPool, WorkerPool
 from .config import TrainConfig
 
 __all__ = ["EpisodeTask", "RolloutPool", "sample_tasks", "eval_tasks", "play_episode", "play_episodes", "graph_edges_for",
@@ -275,20 +275,28 @@ def graph_edges_for(cfg: TrainConfig, feeder: str, K: int) -> dict:
 
 
 class RolloutPool:
-    """Runs episode tasks on ``workers`` spawned processes (0: in this process); results come
-    back in task order, and do not depend on the number of workers."""
+    """Runs episode tasks on ``workers`` spawned processes (0: in this process), or with
+    ``backend="ray"`` on Ray actors (one per CPU of the cluster: a local Ray with ``workers`` CPUs,
+    or the one at ``address``); results come back in task order, and depend on neither."""
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, backend: str = "local", address: str | None = None):
         self.workers = int(workers)
-        self._pool = WorkerPool(self.workers, torch_threads=1)
+        self.backend = backend
+        if backend == "ray":
+            # actors: each keeps its envs and network between updates, like a spawned worker
+            self._pool = RayPool(num_cpus=max(1, self.workers), address=address, torch_threads=1, actors=True)
+        else:
+            self._pool = WorkerPool(self.workers, torch_threads=1)
 
     def run(self, net: RestorationPolicyNet, tasks: list[EpisodeTask], cfg: TrainConfig) -> list[dict]:
         state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
         mc = net.config()
-        n = max(1, min(self.workers, len(tasks)))
+        slots = self._pool.slots if self.backend == "ray" else self.workers
+        n = max(1, min(slots, len(tasks)))
         chunks = [list(range(i, len(tasks), n)) for i in range(n)]
+        weights = self._pool.put(state)  # Ray: in the object store once, every actor reads that copy
         out: list = [None] * len(tasks)
-        for c, res in zip(chunks, self._pool.map(_run_chunk, [(mc, state, [tasks[j] for j in c], cfg) for c in chunks])):
+        for c, res in zip(chunks, self._pool.map(_run_chunk, [(mc, weights, [tasks[j] for j in c], cfg) for c in chunks])):
             for j, r in zip(c, res):
                 out[j] = r
         return out
