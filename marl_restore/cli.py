@@ -15,6 +15,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from .workers import (BACKENDS, BackendUnavailable, check_backend, import_ray, install_sigterm_as_interrupt,
@@ -27,7 +28,7 @@ err_console = Console(stderr=True, soft_wrap=True)
 
 
 def fail(message: str, code: int = 2) -> None:
-    err_console.print(f"[bold red]error:[/] {message}")
+    err_console.print(f"[bold red]error:[/] {escape(message)}")  # a message's brackets are text, not markup
     raise typer.Exit(code)
 
 
@@ -337,10 +338,10 @@ def train(
                                                       "(default: start a local Ray with --workers CPUs)"),
 ) -> None:
     """Train the shared GNN policy with MAPPO; keeps the best validation checkpoint."""
+    _backend(backend, address)  # before torch loads: a bad option or a missing Ray fails at once
     from .models.checkpoint import CheckpointError  # lazy: loads torch
     from .train.cli import train_cli
 
-    _backend(backend, address)
     try:
         best = train_cli(out=out, feeder=feeder, crews=crews, resume=resume, command=" ".join(sys.argv),
                          init_from=str(init_from) if init_from else None, family=family, updates=updates,
