@@ -113,14 +113,15 @@ def test_cli_defaults_are_the_config_defaults():
                      "torch_threads": ev.torch_threads},
         "eval": {"feeder": ev.feeder, "crews": ev.n_crews, "methods": ",".join(ev.methods), "family": ev.family,
                  "scenarios": ev.n_scenarios, "split": ev.split, "workers": ev.workers, "horizon_h": ev.horizon_h,
-                 "torch_threads": ev.torch_threads, "batch_envs": ev.batch_envs},
+                 "torch_threads": ev.torch_threads, "batch_envs": ev.batch_envs, "backend": ev.backend,
+                 "address": ev.address},
         "train": {"feeder": ",".join(tr.feeders), "crews": format_crews(tr.crews), "family": tr.family,
                   "updates": tr.updates, "workers": tr.workers, "episodes_per_update": tr.episodes_per_update,
                   "bc_warmstart_updates": tr.bc_warmstart_updates, "expert": tr.expert, "dagger": tr.dagger,
                   "lr": tr.lr, "entropy_coef": tr.entropy_coef_start, "value_coef": tr.value_coef,
                   "curriculum": tr.curriculum, "eval_every": tr.eval_every, "eval_scenarios": tr.eval_scenarios,
                   "seed": tr.seed, "horizon_h": tr.horizon_h, "rollout_envs": tr.rollout_envs,
-                  "torch_threads": tr.torch_threads, "device": tr.device},
+                  "torch_threads": tr.torch_threads, "device": tr.device, "backend": tr.backend, "address": tr.address},
     }
     for cmd, fields in expect.items():
         for opt, value in fields.items():
