@@ -370,8 +370,10 @@ class RayPool:
         ``failures``: a task that raises, or whose worker dies, yields a :class:`TaskFailure` in
         place of its result (the others go on); without it the task's exception propagates (Ray's
         own error where its worker died)."""
-        ray = self._connect()
         items = list(args)
+        if not items:
+            return
+        ray = self._connect()
         if self.use_actors:
             actors = self._start_actors()
             refs = {actors[i % len(actors)].call.remote(fn, *a): i for i, a in enumerate(items)}

@@ -1,9 +1,12 @@
-"""Batch evaluation: every method on the same list of test scenarios, in parallel worker processes.
+"""Batch evaluation: every method on the same list of test scenarios, in parallel worker processes
+(``backend="local"``) or Ray tasks (``backend="ray"``: the same chunks, on :class:`~marl_restore.workers.RayPool`).
 
 :func:`evaluate` runs each (method, scenario) pair once and returns one row per pair. Every method
 sees exactly the same ``(seed, family)`` list (checked through each scenario's fingerprint column),
 and rows are sorted by method order then scenario order, so a configuration gives the same frame
-whatever the worker count (up to the wall-clock policy timing columns, :data:`TIMING_COLUMNS`).
+whatever the worker count or backend (up to the wall-clock policy timing columns, :data:`TIMING_COLUMNS`).
+A chunk that fails is retried once, an episode per task; what fails again is reported by method and
+seed (:class:`TaskError`) after the rest have run.
 Writing the results is :mod:`.results`'s job.
 """
 
@@ -232,7 +235,8 @@ def evaluate(cfg: EvalConfig, progress: bool = True, partial: str | Path | None 
     complete = False
     try:
         with _pool(cfg, workers, modules) as pool:
-            chunks = _chunks(tasks, pool.slots if cfg.backend == "ray" else workers, cfg.batch_envs, batched)
+            slots = pool.slots if cfg.backend == "ray" and tasks else workers  # Ray: the cluster's CPUs
+            chunks = _chunks(tasks, slots, cfg.batch_envs, batched)
             if bar is not None:
                 bar.start()
                 tid = bar.add_task(f"{cfg.feeder} K={cfg.n_crews} {cfg.family}", total=len(scenarios) * len(cfg.methods),
