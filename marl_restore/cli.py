@@ -376,7 +376,7 @@ def eval_cmd(
     preset: str = typer.Option("v2", help="simulator rules: v2 | paper (12 h shifts, line crews, the 0.2 rules)"),
     fleet: str = typer.Option("", help="crew types, e.g. line=4,tree=1,assess=1 (default: the preset's mix for --crews)"),
     protection: Optional[str] = typer.Option(None, help="sectionalizing | published (default: the feeder's setting)"),
-    backend: str = typer.Option("local", help=f"where the episodes run: {' | '.join(BACKENDS)} (ray: pip install -e \".[ray]\")"),
+    backend: str = typer.Option("local", help=f"where the episodes run: {' | '.join(BACKENDS)} (ray: pip install -e \".\\[ray]\")"),
     address: Optional[str] = typer.Option(None, help="with --backend ray: auto | ray://host:port | host:port "
                                                       "(default: start a local Ray with --workers CPUs)"),
 ) -> None:

@@ -119,9 +119,10 @@ def test_a_failing_episode_is_retried_once_then_reported_and_resume_finishes_the
     assert len(rows) == 11 and ("fail-on-seed", 2) not in {(r["method"], r["scenario"]) for r in rows}
     assert not (tmp_path / "out" / "results.csv").exists()
 
-    (flags / f"fail_{bad}").unlink()  # fixed: --resume plays the missing episode only
+    (flags / f"fail_{bad}").unlink()  # fixed: --resume plays the missing episode only (on either backend)
     before = {s: len(_attempts(flags, s)) for s in seeds}
-    df = evaluate(cfg, progress=False, partial=partial, resume=True)
+    df = evaluate(replace(cfg, backend="local") if how == "raise" else cfg, progress=False, partial=partial,
+                  resume=True)
     assert {s: len(_attempts(flags, s)) - before[s] for s in seeds} == {s: int(s == bad) for s in seeds}
     assert not partial.exists() and len(df) == 12
     ref = evaluate(replace(cfg, methods=("greedy-value",), backend="local", policy_options={}), progress=False)
