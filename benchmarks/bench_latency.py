@@ -30,7 +30,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
+
+from _sidebyside import run_child  # benchmarks/ is the script's folder, first on sys.path
 
 
 def _single(args) -> dict:
@@ -135,14 +136,8 @@ def _simulate(args) -> dict:
 SECTIONS = {"single": _single, "eval": _eval, "simulate": _simulate}
 
 
-def _child(path, argv):
-    env = dict(os.environ)
-    if path is not None:
-        env["PYTHONPATH"] = str(Path(path).resolve()) + os.pathsep + env.get("PYTHONPATH", "")
-    res = subprocess.run([sys.executable, __file__, "--child", *argv], env=env, capture_output=True, text=True)
-    if res.returncode:
-        raise RuntimeError(f"child {argv} (PYTHONPATH={path}) failed:\n{res.stderr[-3000:]}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
+def _child(path: str | None, argv: list[str]) -> dict:
+    return run_child(__file__, path, argv)
 
 
 def main(argv=None):

@@ -22,11 +22,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _sidebyside import run_child  # benchmarks/ is the script's folder, first on sys.path
 
 
 # ---------------------------------------------------------------------------------------------- children
@@ -94,13 +94,7 @@ def _load() -> str:
 
 
 def _child(path: str | None, argv: list[str]) -> dict:
-    env = dict(os.environ)
-    if path is not None:
-        env["PYTHONPATH"] = str(Path(path).resolve()) + os.pathsep + env.get("PYTHONPATH", "")
-    res = subprocess.run([sys.executable, __file__, "--child", *argv], env=env, capture_output=True, text=True)
-    if res.returncode:
-        raise RuntimeError(f"child {argv} (PYTHONPATH={path}) failed:\n{res.stderr[-3000:]}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
+    return run_child(__file__, path, argv)
 
 
 def main(argv=None):

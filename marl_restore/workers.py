@@ -131,7 +131,19 @@ def _init_worker(parent_pid: int, modules: tuple[str, ...], torch_threads: int, 
     set_torch_threads(torch_threads)
 
 
-class WorkerPool:
+class _Pool:
+    """What both pools share: :meth:`map` over their ``unordered(fn, items)``."""
+
+    def map(self, fn: Callable, args: Iterable[tuple]) -> list:
+        """``[fn(*a) for a in args]``, run on the workers, in order."""
+        items = list(args)
+        out: list = [None] * len(items)
+        for i, res in self.unordered(fn, items):
+            out[i] = res
+        return out
+
+
+class WorkerPool(_Pool):
     """``workers`` spawned processes (0: run in this process).
 
     Args:
@@ -205,13 +217,6 @@ class WorkerPool:
             self.close(terminate=True)
             raise
 
-    def map(self, fn: Callable, args: Iterable[tuple]) -> list:
-        """``[fn(*a) for a in args]``, run on the workers, in order."""
-        items = list(args)
-        out: list = [None] * len(items)
-        for i, res in self.unordered(fn, items):
-            out[i] = res
-        return out
 
     def close(self, terminate: bool = False) -> None:
         """Shut the workers down; ``terminate`` kills running tasks instead of waiting for them."""
@@ -294,7 +299,7 @@ def _describe(ray, exc: BaseException) -> tuple[str, bool]:
     return f"its worker process died ({type(exc).__name__})", True
 
 
-class RayPool:
+class RayPool(_Pool):
     """The tasks on Ray workers; the interface of :class:`WorkerPool`.
 
     Connects on first use: to ``address`` (``auto``, ``ray://host:port`` or ``host:port``) when
@@ -400,13 +405,6 @@ class RayPool:
             self._cancel()
             raise
 
-    def map(self, fn: Callable, args: Iterable[tuple]) -> list:
-        """``[fn(*a) for a in args]``, run on the workers, in order."""
-        items = list(args)
-        out: list = [None] * len(items)
-        for i, res in self.unordered(fn, items):
-            out[i] = res
-        return out
 
     def _cancel(self) -> None:
         if self._ray is None:

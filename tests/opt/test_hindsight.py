@@ -20,21 +20,13 @@ from marl_restore.policies import make_policy, run_episode
 from marl_restore.sim import SimConfig, Simulator
 from marl_restore.sim.fleet import Fleet
 
-from sim.test_operations_v2 import OPS  # tests/ is on sys.path (pytest rootdir insertion)
+from sim.test_operations_v2 import ops  # noqa: F401  (the fixture; tests/ is on sys.path: pytest rootdir insertion)
 from sim.tiny import POLE_L1, POLE_L2, POLE_L3, write_tiny_feeder
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     return load_feeder(write_tiny_feeder(tmp_path_factory.mktemp("tiny4")))
-
-
-@pytest.fixture(scope="module")
-def ops(tmp_path_factory):
-    d = tmp_path_factory.mktemp("ops5")
-    for name, text in OPS.items():
-        (d / name).write_text(text)
-    return load_feeder(d)
 
 
 def one_crew(**kw) -> SimConfig:
