@@ -21,7 +21,6 @@ from typer.testing import CliRunner
 
 import _ray_policies  # noqa: F401  (registers fail-on-seed here; the Ray workers import it by name)
 from marl_restore.cli import app
-from test_bad_input import assert_one_line_error
 from marl_restore.eval import EvalConfig, TaskError, deterministic_columns, evaluate, scenario_list
 from marl_restore.eval.runner import TIMING_COLUMNS
 from marl_restore.workers import BackendUnavailable, RayPool
@@ -153,10 +152,21 @@ def _cli(*args, no_ray: bool = False, cwd: Path) -> subprocess.CompletedProcess:
                           text=True, timeout=120)
 
 
+def _one_line_error(res: subprocess.CompletedProcess, *needles: str) -> str:
+    out = res.stdout + res.stderr
+    assert res.returncode != 0, out
+    assert "Traceback" not in out, out
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:"), res.stderr
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
 @pytest.mark.parametrize("cmd", ["eval", "train"])
 def test_without_ray_the_ray_backend_is_a_one_line_error_naming_the_fix(tmp_path, cmd):
     res = _cli(cmd, "--backend", "ray", "--out", tmp_path / "out", no_ray=True, cwd=tmp_path)
-    assert_one_line_error(res, "ray backend", 'pip install -e ".[ray]"')
+    _one_line_error(res, "ray backend", 'pip install -e ".[ray]"')
     assert not (tmp_path / "out").exists()
 
 
@@ -173,7 +183,7 @@ def test_without_ray_evaluate_raises_backend_unavailable(monkeypatch):
     (["--backend", "ray", "--address", "head:99999"], ["--address", "port"]),
 ])
 def test_a_bad_backend_or_address_is_a_one_line_error_naming_the_option(tmp_path, args, needles):
-    assert_one_line_error(_cli("eval", "--scenarios", "1", "--out", tmp_path / "out", *args, cwd=tmp_path), *needles)
+    _one_line_error(_cli("eval", "--scenarios", "1", "--out", tmp_path / "out", *args, cwd=tmp_path), *needles)
 
 
 def test_configs_validate_backend_and_address():
