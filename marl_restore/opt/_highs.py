@@ -57,6 +57,8 @@ class Solution:
             optimality; HiGHS's MIP dual bound for a MIP).
         x: the best solution found (empty without one).
         seconds: solve time.
+        gap: HiGHS's relative MIP gap at the stop (0 for an LP solved to optimality, nan without
+            a solution).
     """
 
     status: str
@@ -64,10 +66,16 @@ class Solution:
     bound: float
     x: np.ndarray
     seconds: float
+    gap: float = float("nan")
 
 
-def solve(model: LinearModel, time_limit_s: float = 60.0, threads: int = 1, mip_rel_gap: float = 1e-4) -> Solution:
-    """Solve ``model`` with HiGHS (deterministic: one thread, fixed seed)."""
+def solve(model: LinearModel, time_limit_s: float = 60.0, threads: int = 1, mip_rel_gap: float = 1e-4,
+          start: np.ndarray | None = None, start_cols: np.ndarray | None = None) -> Solution:
+    """Solve ``model`` with HiGHS (deterministic: one thread, fixed seed).
+
+    ``start`` (with ``start_cols``: the values of those columns only) is a warm start: HiGHS
+    completes the partial assignment into a feasible incumbent when it can, else ignores it.
+    """
     import highspy  # lazy: a native solver library, loaded only when a model is solved
 
     with _stdout_silenced():
@@ -97,6 +105,10 @@ def solve(model: LinearModel, time_limit_s: float = 60.0, threads: int = 1, mip_
         lp.integrality_ = [highspy.HighsVarType.kInteger if v else highspy.HighsVarType.kContinuous
                            for v in np.asarray(model.integer, bool)]
     h.passModel(lp)
+    if start is not None and is_mip:
+        cols = np.arange(len(model.c)) if start_cols is None else np.asarray(start_cols, np.int64)
+        vals = np.asarray(start, float)[cols] if len(start) == len(model.c) else np.asarray(start, float)
+        h.setSolution(len(cols), cols.astype(np.int32), vals.astype(float))
     h.run()
     status = h.modelStatusToString(h.getModelStatus())
     info = h.getInfo()
@@ -105,6 +117,8 @@ def solve(model: LinearModel, time_limit_s: float = 60.0, threads: int = 1, mip_
     obj = float(info.objective_function_value) if has_x else float("nan")
     if is_mip:
         bound = float(info.mip_dual_bound)
+        gap = float(info.mip_gap) if has_x else float("nan")
     else:
         bound = obj if status == "Optimal" else float("-inf")
-    return Solution(status, obj, bound, x, float(h.getRunTime()))
+        gap = 0.0 if status == "Optimal" else float("nan")
+    return Solution(status, obj, bound, x, float(h.getRunTime()), gap)

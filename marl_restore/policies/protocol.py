@@ -49,7 +49,8 @@ class BatchPolicy(Policy, Protocol):
 
 _REGISTRY: dict[str, Callable[..., Policy]] = {}
 #: policies registered by modules imported on first use (they load torch)
-_LAZY: dict[str, str] = {"mappo": "marl_restore.policies.learned"}
+_LAZY: dict[str, str] = {"mappo": "marl_restore.policies.learned", "imitation": "marl_restore.policies.learned",
+                         "milp": "marl_restore.policies.milp"}
 
 
 def register(name: str):
@@ -112,6 +113,16 @@ def env_info(env) -> dict:
         "refuse_h": u.sim.config.refuse_h,
         "patrol_speed_kmph": u.sim.config.patrol_speed_kmph,
         "join_factor": u.sim.config.join_factor,
+        # the static structure a utility's dispatcher has in its GIS: the feeder's sections and
+        # protection (which load blocks each fault and each switching plan restores), the road map,
+        # the fleet's speeds and the shift rules (read by the rolling MILP)
+        "topology": u.feeder.topology,
+        "roads": u.feeder.roads,
+        "crew_speed_kmph": u.sim.fleet.speed_kmph.copy(),
+        "horizon_h": u.sim.config.horizon_h,
+        "shift_h": u.sim.config.shift_h,
+        "rest_h": u.sim.config.rest_h,
+        "max_crews_per_job": u.sim.config.max_crews_per_job,
     }
 
 
