@@ -38,7 +38,7 @@ KEY_COLUMNS = ("method", "feeder", "n_crews", "family", "seed", "scenario", "fin
 #: metric columns from :func:`~marl_restore.policies.run_episode`, in order
 METRIC_COLUMNS = tuple(m.name for m in METRICS)
 #: wall-clock columns: the only ones that differ between two runs of the same configuration
-TIMING_COLUMNS = TIMING_METRICS
+TIMING_COLUMNS = TIMING_METRICS + ("milp_solve_ms_mean", "milp_solve_ms_max", "milp_cap_hits")
 
 
 def deterministic_columns(df: pd.DataFrame) -> list[str]:

@@ -159,11 +159,13 @@ class EpochPlan:
     n_rows: int = 0
     n_binaries: int = 0
     warm_started: bool = False
+    has_solution: bool = False
 
     def record(self) -> dict:
         return {"status": self.status, "objective": self.objective, "bound": self.bound, "gap": self.gap,
                 "seconds": self.seconds, "solve_seconds": self.solve_seconds, "n_vars": self.n_vars,
-                "n_rows": self.n_rows, "n_binaries": self.n_binaries, "warm_started": self.warm_started}
+                "n_rows": self.n_rows, "n_binaries": self.n_binaries, "warm_started": self.warm_started,
+                "has_solution": self.has_solution}
 
 
 class _Builder:
@@ -392,6 +394,7 @@ def solve_epoch(p: EpochProblem, time_limit_s: float = 1.0, warm: dict | None = 
     plan.bound = const + sol.bound if np.isfinite(sol.bound) else float("nan")
     plan.gap = float(sol.gap)
     plan.solve_seconds = sol.seconds
+    plan.has_solution = bool(len(sol.x))
     if len(sol.x):
         chosen = np.flatnonzero(sol.x[x] > 0.5)
         for a in chosen:

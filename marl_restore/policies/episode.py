@@ -143,6 +143,9 @@ class _Running:
         sim = self.sim
         out = sim.metrics.summary()
         out.update(timing_summary(self.runtime_ms, out["replans"]))
+        stats = getattr(self.job.policy, "episode_stats", None)
+        if callable(stats):  # a policy's own counters (the MILP's solves)
+            out.update(stats())
         out.update(terminated=bool(sim.terminated), truncated=bool(sim.truncated and not sim.terminated))
         return out
 

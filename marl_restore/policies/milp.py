@@ -19,8 +19,11 @@ What the model is built from (the observation and the static ``env_info`` only):
   section below it; each candidate switch operation is valued by the sections it lights under
   the known damage (an opening also with the best tie closure it enables, as a two-step plan).
 
-Crews the model gives no task (nothing worth starting within the look-ahead), tree crews (span
-clearing) and assessors (patrols) act as ``switch-greedy`` does; see :mod:`.heuristics`.
+Crews the model gives no task (an empty epoch: nothing a line crew can start within the
+look-ahead; or the optimum leaves the crew free), tree crews (span clearing) and assessors
+(patrols) act as ``greedy-value`` does (the ``fallback``; see :mod:`.heuristics`). A crew whose
+epoch has no solution (HiGHS reports it infeasible, or the cap passes before any incumbent) holds
+until the next event; the solve record says so (``has_solution``).
 
 Every solve is recorded (:attr:`MILPPolicy.solves`: time, crews, status, wall time, gap, objective,
 bound, size); :meth:`explain` hands the record of the current epoch to the replay recorder and
@@ -149,6 +152,8 @@ class MILPPolicy:
         if a is not None and mask[a]:
             self._last_actions[agent] = a
             return int(a)
+        if plan.n_binaries and not plan.has_solution:  # infeasible, or no incumbent within the cap
+            return int(L.hold)
         return self.fallback.act(observation, agent)
 
     def explain(self, observation: dict, agent: str) -> dict:
@@ -165,7 +170,7 @@ class MILPPolicy:
                 "milp_solve_ms_max": float(sec.max() * 1e3),
                 "milp_cap_hits": int(sum(s["status"] == "Time limit reached" for s in self.solves)),
                 "milp_gap_mean": float(np.nanmean(gap)) if np.isfinite(gap).any() else float("nan"),
-                "milp_no_solution": int(sum(not s["actions"] and s["n_binaries"] > 0 for s in self.solves))}
+                "milp_no_solution": int(sum(not s["has_solution"] and s["n_binaries"] > 0 for s in self.solves))}
 
     # ------------------------------------------------------------------ one replan
     def _replan(self, observation: dict, t: float, me: int):

@@ -131,6 +131,8 @@ class RecordingEnv(BaseWrapper):
                 rec["top_k"] = [[int(a), float(probs[a]), sim.describe(int(a))] for a in top if probs[a] > 0]
             if "value" in ex:
                 rec["value"] = float(ex["value"])
+            if "solve" in ex:  # an optimising policy's replan record (status, wall time, gap, ...)
+                rec["solve"] = ex["solve"]
         return rec
 
     def flush(self) -> Path | None:
