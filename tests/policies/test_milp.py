@@ -109,23 +109,23 @@ def tiny_env(tmp_path_factory):
 
 
 def test_an_empty_epoch_is_logged_and_the_crew_acts_on_the_fallback(tiny_env):
-    """Damage not yet reported (the service transformer at B3, confirmed at 5 h; it trips nothing):
-    the first epoch has no known job, so the model is empty; it is logged, and the crew acts as
-    greedy-value would (a patrol or a hold)."""
-    from sim.tiny import XF_B3 as POLE_L3
+    """With a look-ahead shorter than any drive no task can start within it: the epoch model is
+    empty; it is logged, and the crew acts as greedy-value would."""
+    from sim.tiny import POLE_L3
 
     from marl_restore.hazards import handbuilt_scenario
 
     feeder = tiny_env.unwrapped.feeder
-    sc = handbuilt_scenario(feeder, {POLE_L3: 3.0}, confirm={POLE_L3: 5.0}, estimate_h=3.0, horizon_h=48.0)
+    sc = handbuilt_scenario(feeder, {POLE_L3: 3.0}, estimate_h=3.0, horizon_h=48.0)
     tiny_env.reset(seed=0, options={"scenario": sc})
-    p = make_policy("milp")
+    p = make_policy("milp", lookahead_h=1e-4)
     p.reset(env_info(tiny_env), 0)
     greedy = make_policy("greedy-value")
     greedy.reset(env_info(tiny_env), 0)
     obs, *_ = tiny_env.last()
     a = p.act(obs, tiny_env.agent_selection)
     assert p.solves and p.solves[-1]["status"] == "Empty" and p.solves[-1]["actions"] == {}
+    assert p.solves[-1]["n_binaries"] == 0
     assert a == greedy.act(obs, tiny_env.agent_selection)
     m = run_episode(tiny_env, p, options={"scenario": sc}, seed=0)
     assert m["terminated"] and m["ens_mwh"] > 0
