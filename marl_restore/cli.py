@@ -188,24 +188,32 @@ def scenario(
         console.print(f"  map written to {plot_scenario(fd, sc, plot)}")
 
 
-def _policy_options(policy: str, checkpoint: Optional[Path], feeder_name: str) -> dict:
+def _policy_options(policy: str, checkpoint: Optional[Path], feeder_name: str, milp_cap: Optional[float] = None) -> dict:
     """Constructor arguments for ``policy`` from the command line, checked here (one-line errors)."""
-    if policy != "mappo":
+    if policy == "milp":
         if checkpoint is not None:
-            fail(f"--checkpoint is for the mappo method; {policy!r} takes none")
+            fail("--checkpoint is for a learned method; 'milp' takes none")
+        if milp_cap is None:
+            return {}
+        if not milp_cap > 0:
+            fail(f"--milp-cap {milp_cap}: must be > 0 seconds")
+        return {"time_limit_s": float(milp_cap)}
+    if policy not in ("mappo", "imitation"):
+        if checkpoint is not None:
+            fail(f"--checkpoint is for a learned method (mappo, imitation); {policy!r} takes none")
         return {}
     from .models.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
     from .policies import pretrained_path, shipped_feeders
 
     if checkpoint is None:
-        shipped = pretrained_path(feeder_name)
+        shipped = pretrained_path(feeder_name, policy)
         if shipped is None:
-            fail(f"mappo: no policy ships for feeder {feeder_name!r} (shipped: {', '.join(shipped_feeders())}); "
-                 "give --checkpoint PATH")
+            fail(f"{policy}: no policy ships for feeder {feeder_name!r} (shipped: "
+                 f"{', '.join(shipped_feeders(policy)) or 'none'}); give --checkpoint PATH")
         try:
             load_checkpoint(shipped)
         except CheckpointError as exc:
-            fail(f"mappo: the shipped policy cannot run here: {exc}; give --checkpoint PATH")
+            fail(f"{policy}: the shipped policy cannot run here: {exc}; give --checkpoint PATH")
         return {}
     try:
         model_from_checkpoint(load_checkpoint(checkpoint), checkpoint)  # the network too: a forged size fails here
@@ -226,12 +234,66 @@ def _metrics_table(title: str, summary: dict) -> Table:
     return t
 
 
-def _preset(name: str) -> str:
+def _preset(name: str, flag: str = "--preset") -> str:
     from .sim.config import PRESETS
 
     if name not in PRESETS:
-        fail(f"--preset {name!r}: choose one of {', '.join(PRESETS)}")
+        fail(f"{flag} {name!r}: choose one of {', '.join(PRESETS)}")
     return name
+
+
+def _study(preset: str, cells: str, scenarios: int, workers: int, out: Path, milp_cap: Optional[float],
+           batch_envs: int, torch_threads: int, backend: str, address: Optional[str], methods=None) -> None:
+    """``eval --preset paper|paper-rules``: every cell of the study, then Tables II-IV."""
+    from .eval import TaskError, evaluate
+    from .eval.report import format_frame
+    from .eval.study import STUDIES, TITLES, parse_cells, paper_tables, save_study, study_configs
+
+    if preset not in STUDIES:
+        fail(f"--preset {preset!r}: choose none or one of {', '.join(STUDIES)}")
+    study = STUDIES[preset]
+    if cells:
+        try:
+            study = parse_cells(cells, study)
+        except ValueError as exc:
+            fail(str(exc))
+    if methods:
+        from dataclasses import replace
+
+        study = replace(study, methods=methods)
+    if milp_cap is not None and not milp_cap > 0:
+        fail(f"--milp-cap {milp_cap}: must be > 0 seconds")
+    _writable_dir(out, "--out")
+    for feeder, _ in study.cells:
+        fd = _feeder(feeder)
+        for m in study.methods:
+            _policy_options(m, None, fd.name)  # the shipped policies exist for every feeder (one-line error)
+    try:
+        configs = study_configs(study, scenarios, workers, milp_cap_s=milp_cap, batch_envs=batch_envs,
+                                torch_threads=torch_threads, backend=backend, address=address)
+    except ValueError as exc:
+        fail(str(exc))
+    t0 = time.perf_counter()
+    frames = []
+    for cfg in configs:
+        cell_dir = out / f"{cfg.feeder}_K{cfg.n_crews}"
+        try:
+            frames.append(evaluate(cfg, progress=True, partial=cell_dir / "results.partial.jsonl", resume=True))
+        except (ValueError, BackendUnavailable) as exc:
+            fail(str(exc))
+        except TaskError as exc:
+            fail(f"{exc}. Finished episodes are kept under {out}: run the same command again to continue", code=1)
+        except KeyboardInterrupt:
+            fail(f"interrupted; finished episodes are kept under {out}: run the same command again to continue",
+                 code=130)
+    import pandas as pd  # lazy: pandas is slow to import
+
+    df = pd.concat(frames, ignore_index=True)
+    wall = time.perf_counter() - t0
+    paths = save_study(df, out, study, wall)
+    for name, t in paper_tables(df).items():
+        console.print(format_frame(t.reset_index(), title=TITLES[name])[0])
+    console.print(f"study {study.name}: {len(configs)} cells, wall time {wall:.1f} s; tables in {paths['tables']}")
 
 
 def _crews_and_fleet(crews: int, fleet: str, default_crews: int) -> tuple[int, tuple]:
@@ -356,11 +418,15 @@ def train(
     console.print(f"best checkpoint: {best}")
 
 
+_DEFAULT_METHODS = "greedy-value,travel-aware,random"
+
+
 @app.command("eval")
 def eval_cmd(
     feeder: str = typer.Option("ieee13", help="built-in feeder name, a feeder folder or an OpenDSS .dss file"),
     crews: int = typer.Option(6, min=1, help="number of crews K"),
-    methods: str = typer.Option("greedy-value,travel-aware,random", help="comma-separated policy names"),
+    methods: str = typer.Option(_DEFAULT_METHODS, help="comma-separated policy names (with --preset: the study's "
+                                                       "seven unless given)"),
     family: str = typer.Option("mixed", help="mixed | hurricane | flood | combined | shifted"),
     scenarios: int = typer.Option(300, min=1, help="number of scenarios (first seeds of the split)"),
     split: str = typer.Option("test", help="train | validation | test"),
@@ -373,7 +439,11 @@ def eval_cmd(
     batch_envs: int = typer.Option(8, min=1, help="episodes each worker plays at once; a learned policy acts on all in one forward"),
     resume: bool = typer.Option(False, help="skip the episodes an interrupted run with the same settings finished"),
     html: bool = typer.Option(False, "--html", help="with --record-dir: also write an HTML viewer beside each replay"),
-    preset: str = typer.Option("v2", help="simulator rules: v2 | paper (12 h shifts, line crews, the 0.2 rules)"),
+    preset: str = typer.Option("none", help="none | paper (the paper's Tables II-IV: both feeders, crews swept, "
+                                            "7 methods, v2 rules) | paper-rules (the same under the paper's rules)"),
+    rules: str = typer.Option("v2", help="simulator rules: v2 | paper (12 h shifts, line crews, the 0.2 rules)"),
+    cells: str = typer.Option("", help="with --preset: only these cells, e.g. 'ieee13:3,6;ieee123:12'"),
+    milp_cap: Optional[float] = typer.Option(None, help="milp: per-replan time cap in s (default 1; --preset paper: 30)"),
     fleet: str = typer.Option("", help="crew types, e.g. line=4,tree=1,assess=1 (default: the preset's mix for --crews)"),
     protection: Optional[str] = typer.Option(None, help="sectionalizing | published (default: the feeder's setting)"),
     backend: str = typer.Option("local", help=f"where the episodes run: {' | '.join(BACKENDS)} (ray: pip install -e \".\\[ray]\")"),
@@ -383,7 +453,8 @@ def eval_cmd(
     """Run every method on exactly the same scenarios and report Table II-style statistics.
 
     Add ``hindsight`` to --methods for the hindsight incumbent and bound (a hindsight-bound row and
-    a gap-to-bound column)."""
+    a gap-to-bound column). ``--preset paper`` runs the paper's whole study instead (see
+    ``marl_restore.eval.study``)."""
     from .eval import EvalConfig, TaskError, evaluate, save_results
     from .eval.report import format_frame, format_table
     from .eval.stats import format_paired, iqm_table, paired_comparison, per_family_table, summary_table
@@ -392,18 +463,27 @@ def eval_cmd(
         fail("--html writes a viewer beside each replay: give --record-dir too")
     _backend(backend, address)
     started = time.time()
+    if preset != "none":
+        chosen = None if methods == _DEFAULT_METHODS else tuple(m.strip() for m in methods.split(",") if m.strip())
+        _study(preset, cells, scenarios, workers, out, milp_cap, batch_envs, torch_threads, backend, address, chosen)
+        return
+    if cells:
+        fail("--cells selects cells of a --preset study: give --preset paper or paper-rules")
     names = tuple(m.strip() for m in methods.split(",") if m.strip())
     _writable_dir(out, "--out")
     if record_dir is not None:
         _writable_dir(record_dir, "--record-dir")
     fd = _feeder(feeder)
-    options = {m: o for m in names if (o := _policy_options(m, checkpoint if m == "mappo" else None, fd.name))}
+    options = {m: o for m in names if (o := _policy_options(m, checkpoint if m == "mappo" else None, fd.name,
+                                                              milp_cap if m == "milp" else None))}
+    if milp_cap is not None and "milp" not in names:
+        fail("--milp-cap is for the milp method, which is not in --methods")
     if checkpoint is not None and "mappo" not in names:
         fail("--checkpoint is for the mappo method, which is not in --methods")
     crews, fleet_t = _crews_and_fleet(crews, fleet, 6)
     cfg = EvalConfig(feeder=feeder, n_crews=crews, methods=names, family=family, n_scenarios=scenarios, split=split,
                      workers=workers, horizon_h=horizon_h, record_dir=str(record_dir) if record_dir else None,
-                     policy_options=options, torch_threads=torch_threads, preset=_preset(preset), fleet=fleet_t,
+                     policy_options=options, torch_threads=torch_threads, preset=_preset(rules, "--rules"), fleet=fleet_t,
                      protection=protection, batch_envs=batch_envs, backend=backend, address=address)
     try:
         cfg.validate()

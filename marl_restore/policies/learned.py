@@ -26,7 +26,7 @@ from ..models.policy_net import RestorationPolicyNet
 from .pretrained import pretrained_path, shipped_feeders
 from .protocol import register
 
-__all__ = ["LearnedPolicy", "forward_groups", "Decisions"]
+__all__ = ["LearnedPolicy", "ImitationPolicy", "forward_groups", "Decisions"]
 
 
 class Decisions(NamedTuple):
@@ -148,14 +148,18 @@ class LearnedPolicy:
         self.net, self.value_mean, self.value_std, self.reward_scale = _loaded(path)
         self.loaded_from = path
 
+    #: which shipped checkpoints it falls back to (:mod:`.pretrained`)
+    shipped_kind = "mappo"
+
     def reset(self, env_info: dict, seed: int | None = None) -> None:
         if self.net is None:
-            p = pretrained_path(str(env_info["feeder"]))
+            kind = self.shipped_kind
+            p = pretrained_path(str(env_info["feeder"]), kind)
             if p is None:
                 raise FileNotFoundError(
-                    f"mappo: no checkpoint for feeder {env_info['feeder']!r}: give one (checkpoint=PATH, or "
+                    f"{kind}: no checkpoint for feeder {env_info['feeder']!r}: give one (checkpoint=PATH, or "
                     f"--checkpoint PATH on the command line); policies ship for "
-                    f"{', '.join(shipped_feeders()) or 'no feeder'}")
+                    f"{', '.join(shipped_feeders(kind)) or 'no feeder'}")
             self._load(p)
         agents = env_info["agents"]
         self.index = {a: k for k, a in enumerate(agents)}
@@ -214,3 +218,12 @@ class LearnedPolicy:
         src = self.loaded_from or self.checkpoint or ("net" if self.net is not None else None)
         return f"{self.__class__.__name__}(checkpoint={str(src)!r}, greedy={self.greedy})"
 
+
+
+@register("imitation")
+class ImitationPolicy(LearnedPolicy):
+    """The same network and adapter as ``mappo``, falling back to the shipped behaviour clone of the
+    rolling MILP (``marl_restore/models/pretrained/imitation/<feeder>.pt``; trained with
+    ``marl-restore train --algo bc --expert milp --dagger``)."""
+
+    shipped_kind = "imitation"

@@ -1,4 +1,9 @@
-"""The policies shipped in the package (``marl_restore/models/pretrained/<feeder>.pt``); imports no torch."""
+"""The policies shipped in the package; imports no torch.
+
+``marl_restore/models/pretrained/<feeder>.pt`` are the ``mappo`` policies,
+``marl_restore/models/pretrained/imitation/<feeder>.pt`` the ``imitation`` ones (behaviour clones of
+the rolling MILP).
+"""
 
 from __future__ import annotations
 
@@ -8,22 +13,29 @@ from pathlib import Path
 __all__ = ["pretrained_path", "shipped_feeders"]
 
 
-def _folder():
-    return resources.files("marl_restore.models") / "pretrained"
+#: the kinds of shipped policy and their sub-folder
+KINDS = {"mappo": "", "imitation": "imitation"}
 
 
-def pretrained_path(feeder: str) -> Path | None:
-    """The shipped checkpoint for ``feeder``, or None when the package has none."""
+def _folder(kind: str = "mappo"):
+    if kind not in KINDS:
+        raise ValueError(f"shipped policy kind {kind!r}: choose one of {', '.join(KINDS)}")
+    base = resources.files("marl_restore.models") / "pretrained"
+    return base / KINDS[kind] if KINDS[kind] else base
+
+
+def pretrained_path(feeder: str, kind: str = "mappo") -> Path | None:
+    """The shipped checkpoint of ``kind`` for ``feeder``, or None when the package has none."""
     try:
-        p = _folder() / f"{feeder}.pt"
+        p = _folder(kind) / f"{feeder}.pt"
         return Path(str(p)) if p.is_file() else None
     except (ModuleNotFoundError, FileNotFoundError):
         return None
 
 
-def shipped_feeders() -> tuple[str, ...]:
-    """Feeders with a checkpoint in the package."""
+def shipped_feeders(kind: str = "mappo") -> tuple[str, ...]:
+    """Feeders with a checkpoint of ``kind`` in the package."""
     try:
-        return tuple(sorted(p.name[:-3] for p in _folder().iterdir() if p.name.endswith(".pt")))
-    except (ModuleNotFoundError, FileNotFoundError):
+        return tuple(sorted(p.name[:-3] for p in _folder(kind).iterdir() if p.name.endswith(".pt")))
+    except (ModuleNotFoundError, FileNotFoundError, NotADirectoryError):
         return ()
