@@ -375,14 +375,17 @@ def train(
     feeder: str = typer.Option("ieee13", help="feeder, or several for mixed-feeder training: ieee13,ieee123"),
     crews: str = typer.Option("3-9", help="crew counts sampled in training: a range 3-9, a list 3,6 or one 6"),
     family: str = typer.Option("mixed", help="mixed | hurricane | flood | combined | shifted"),
-    updates: int = typer.Option(100, min=1, help="PPO updates"),
+    algo: str = typer.Option("mappo", help="mappo (PPO, after any --bc-warmstart-updates) | bc (behaviour cloning "
+                                          "only: --updates iterations of cloning --expert)"),
+    updates: int = typer.Option(100, min=1, help="PPO updates (--algo bc: cloning iterations)"),
     out: Path = typer.Option(Path("runs/mappo"), help="run directory (config, command line, TensorBoard, checkpoints)"),
     resume: bool = typer.Option(False, help="continue the run in --out from its last checkpoint"),
     workers: int = typer.Option(2, min=0, help="rollout worker processes (0: in-process; --backend ray: Ray actors)"),
     episodes_per_update: int = typer.Option(8, min=1, help="episodes collected per update"),
     bc_warmstart_updates: int = typer.Option(0, min=0, help="behaviour-cloning iterations from --expert first"),
-    expert: str = typer.Option("switch-greedy", help="heuristic imitated by the warm start: switch-greedy | greedy-value | travel-aware"),
+    expert: str = typer.Option("switch-greedy", help="policy imitated by behaviour cloning: switch-greedy | greedy-value | travel-aware | milp"),
     dagger: bool = typer.Option(False, help="behaviour-cloning iterations after the first let the learner act (DAgger)"),
+    bc_aggregate: int = typer.Option(1, min=1, help="behaviour cloning fits the labelled decisions of the last N iterations (DAgger aggregation)"),
     lr: float = typer.Option(3e-4, help="Adam learning rate"),
     entropy_coef: float = typer.Option(0.01, min=0.0, help="entropy bonus at the first update (decays to a tenth)"),
     value_coef: float = typer.Option(0.5, min=0.0, help="weight of the value loss (lower it when fine-tuning on a feeder with other returns)"),
@@ -401,6 +404,12 @@ def train(
 ) -> None:
     """Train the shared GNN policy with MAPPO; keeps the best validation checkpoint."""
     _backend(backend, address)  # before torch loads: a bad option or a missing Ray fails at once
+    if algo not in ("mappo", "bc"):
+        fail(f"--algo {algo!r}: choose mappo or bc")
+    if algo == "bc":
+        if bc_warmstart_updates:
+            fail("--algo bc clones for --updates iterations: leave --bc-warmstart-updates out")
+        bc_warmstart_updates, updates = updates, 0
     from .models.checkpoint import CheckpointError  # lazy: loads torch
     from .train.cli import train_cli
 
@@ -410,6 +419,7 @@ def train(
                          workers=workers, episodes_per_update=episodes_per_update, seed=seed,
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
                          eval_scenarios=eval_scenarios, horizon_h=horizon_h, expert=expert, dagger=dagger, lr=lr,
+                         bc_aggregate=bc_aggregate,
                          entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0,
                          value_coef=value_coef, rollout_envs=rollout_envs, torch_threads=torch_threads, device=device,
                          backend=backend, address=address)

@@ -6,11 +6,14 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 from ..envs.config import EnvConfig, RewardWeights
 from ..hazards.families import check_family
-from ..policies.heuristics import EXPERTS
+from ..policies.heuristics import EXPERTS as HEURISTIC_EXPERTS
 from ..sim.config import MAX_CREWS, SimConfig
 from ..workers import check_backend
 
 __all__ = ["TrainConfig", "EXPERTS"]
+
+#: the policies behaviour cloning can imitate: the heuristics and the rolling MILP
+EXPERTS = HEURISTIC_EXPERTS + ("milp",)
 
 
 @dataclass(frozen=True)
@@ -57,8 +60,12 @@ class TrainConfig:
             before PPO (each collects ``episodes_per_update`` expert episodes and fits
             ``epochs`` passes of cross-entropy plus the value loss); 0 disables.
         temperature: softmax temperature of the behaviour policy during rollouts.
-        expert: the heuristic imitated by the warm start (and logged as the expert action):
-            ``switch-greedy`` (default; the only one that switches), ``greedy-value`` or ``travel-aware``.
+        expert: the policy imitated by the warm start (and logged as the expert action):
+            ``switch-greedy`` (default), ``greedy-value``, ``travel-aware`` or ``milp`` (the rolling
+            MILP at its default 1 s cap: it labels every decision the rollouts reach).
+        bc_aggregate: behaviour cloning fits the datasets of the last this many iterations together
+            (DAgger's aggregation; 1: the current one only). Every iteration's labelled decisions
+            are written to ``bc_data/iter_NNN.npz`` in the run folder and read back from there.
         dagger: behaviour-cloning iterations after the first (all of them when starting from
             ``--init-from`` weights) let the learner act, sampling at ``temperature``, and fit the
             expert's action in the states the learner reaches (DAgger), which removes the
@@ -108,6 +115,7 @@ class TrainConfig:
     temperature: float = 1.0
     expert: str = "switch-greedy"
     dagger: bool = False
+    bc_aggregate: int = 1
     torch_threads: int = 1
     device: str = "cpu"
     backend: str = "local"
@@ -129,10 +137,12 @@ class TrainConfig:
         if not isinstance(self.eval_crews, tuple) or not all(is_int(k) and k >= 1 for k in self.eval_crews):
             bad("eval_crews", "must be a tuple of integers >= 1 (empty: derived from crews)")
         check_family("TrainConfig.family", self.family)
-        for name in ("updates", "episodes_per_update", "rollout_envs", "epochs", "minibatch_size", "chunk_len", "hidden", "layers",
-                     "gru_hidden"):
+        for name in ("episodes_per_update", "rollout_envs", "epochs", "minibatch_size", "chunk_len", "hidden", "layers",
+                     "gru_hidden", "bc_aggregate"):
             if not is_int(getattr(self, name)) or getattr(self, name) < 1:
                 bad(name, "must be an integer >= 1")
+        if not is_int(self.updates) or self.updates < (0 if self.bc_warmstart_updates else 1):
+            bad("updates", "must be an integer >= 1 (>= 0 with behaviour cloning: bc_warmstart_updates >= 1)")
         if not is_int(self.torch_threads) or not 1 <= self.torch_threads <= 256:
             bad("torch_threads", "must be an integer in [1, 256]")
         for name in ("workers", "eval_every", "eval_scenarios", "bc_warmstart_updates", "seed"):

@@ -34,6 +34,7 @@ from ..models.checkpoint import load_checkpoint, model_from_checkpoint, save_che
 from .batch import RolloutBatch, evaluate_chunks
 from .batch import build_batch as _build_batch
 from .config import TrainConfig
+from .dataset import load_dataset, save_dataset
 from .rollout import RolloutPool, eval_tasks, graph_edges_for, sample_tasks
 
 __all__ = ["train", "RunningMeanStd", "RolloutBatch", "build_batch", "ppo_update", "evaluate_policy"]
@@ -311,6 +312,10 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
             for i in range(1, cfg.bc_warmstart_updates + 1):
                 learner_acts = cfg.dagger and (i > 1 or init_from is not None)
                 results = pool.run(net, sample_tasks(cfg, i, mode="sample" if learner_acts else "expert"), cfg)
+                save_dataset(results, out / "bc_data" / f"iter_{i:03d}.npz")
+                # DAgger's aggregation: this iteration's labels and those of the last ones, read back
+                results = [r for j in range(max(1, i - cfg.bc_aggregate + 1), i + 1)
+                           for r in load_dataset(out / "bc_data" / f"iter_{j:03d}.npz")]
                 batch = build_batch(results, cfg, vnorm)
                 vnorm.update(batch.returns.numpy())
                 st = ppo_update(net, optimizer, batch, cfg, vnorm, 0.0, rng, bc=True)
@@ -323,7 +328,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
                 best = validate(0)["reward"]
                 save_checkpoint(out / "best.pt", net, optimizer, cfg, 0, best, extra())
         # ---------------------------------------------------------------- PPO
-        task = bar.add_task("ppo", total=cfg.updates, completed=start - 1, info="") if bar else None
+        task = bar.add_task("ppo", total=cfg.updates, completed=start - 1, info="") if bar and cfg.updates else None
         for update in range(start, cfg.updates + 1):
             t0 = time.perf_counter()
             results = pool.run(net, sample_tasks(cfg, update, label=False), cfg)  # PPO needs no expert labels
@@ -359,7 +364,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
                 save_checkpoint(out / "best.pt", net, optimizer, cfg, update, best, extra())
             save_checkpoint(out / "last.pt", net, optimizer, cfg, update, None if best == -math.inf else best, extra())
             writer.flush()
-            if bar is not None:
+            if task is not None:
                 bar.update(task, completed=update, info=info)
         done = max(start - 1, cfg.updates)
         if not (out / "last.pt").is_file():
