@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -70,11 +71,15 @@ class Solution:
 
 
 def solve(model: LinearModel, time_limit_s: float = 60.0, threads: int = 1, mip_rel_gap: float = 1e-4,
-          start: np.ndarray | None = None, start_cols: np.ndarray | None = None) -> Solution:
+          start: np.ndarray | None = None, start_cols: np.ndarray | None = None, hard_limit: bool = False) -> Solution:
     """Solve ``model`` with HiGHS (deterministic: one thread, fixed seed).
 
     ``start`` (with ``start_cols``: the values of those columns only) is a warm start: HiGHS
     completes the partial assignment into a feasible incumbent when it can, else ignores it.
+    ``hard_limit``: HiGHS checks its ``time_limit`` only between some phases (a 360-binary epoch
+    model ran 0.6 s past a 1 s limit in its root node). With it, interrupt callbacks of the MIP
+    search, the simplex and the interior-point solver stop the solve at the deadline (status
+    ``"Time limit reached"``, the best incumbent kept).
     """
     import highspy  # lazy: a native solver library, loaded only when a model is solved
 
@@ -109,8 +114,20 @@ def solve(model: LinearModel, time_limit_s: float = 60.0, threads: int = 1, mip_
         cols = np.arange(len(model.c)) if start_cols is None else np.asarray(start_cols, np.int64)
         vals = np.asarray(start, float)[cols] if len(start) == len(model.c) else np.asarray(start, float)
         h.setSolution(len(cols), cols.astype(np.int32), vals.astype(float))
+    deadline = time.perf_counter() + float(time_limit_s)
+    if hard_limit:
+
+        def stop(event):
+            if time.perf_counter() >= deadline:
+                event.interrupt()
+
+        h.cbMipInterrupt.subscribe(stop)
+        h.cbSimplexInterrupt.subscribe(stop)
+        h.cbIpmInterrupt.subscribe(stop)  # the analytic centre of central rounding (root) runs IPX
     h.run()
     status = h.modelStatusToString(h.getModelStatus())
+    if hard_limit and status == "Interrupted by user":
+        status = "Time limit reached"
     info = h.getInfo()
     has_x = info.primal_solution_status >= 2  # feasible
     x = np.asarray(h.getSolution().col_value, float) if has_x else np.zeros(0)

@@ -386,7 +386,7 @@ def solve_epoch(p: EpochProblem, time_limit_s: float = 1.0, warm: dict | None = 
         start = start if hit else None
     remaining = max(float(time_limit_s) - (time.perf_counter() - t_start), 1e-3)
     sol = solve(model, time_limit_s=remaining, mip_rel_gap=mip_rel_gap, start=start,
-                start_cols=x if start is not None else None)
+                start_cols=x if start is not None else None, hard_limit=True)
     plan.warm_started = start is not None
     plan.status = sol.status
     const = float(np.sum(np.asarray(p.group_mw, float)) * w.sum())

@@ -41,7 +41,7 @@ from scipy.sparse.csgraph import dijkstra
 from ..envs.observation import COLUMNS, SHIFT_SCALE_H, TRAVEL_SCALE_H
 from ..opt.rolling import EpochProblem, epoch_edges_h, solve_epoch
 from ..sim.fleet import TYPE_NAMES
-from .heuristics import CLEAR_ESTIMATE_H, GreedyValuePolicy, SwitchGreedyPolicy
+from .heuristics import CLEAR_ESTIMATE_H, GreedyValuePolicy, SwitchGreedyPolicy, value_rate
 from .protocol import register
 
 __all__ = ["MILPPolicy", "PRESETS"]
@@ -69,6 +69,9 @@ class MILPPolicy:
         travel_weight: MWh of objective per hour of travel (a tie-breaker toward shorter drives).
         warm_start: start HiGHS from the previous plan.
         fallback: the heuristic for the crews the model gives no task, tree crews and assessors.
+        max_candidates: repairs considered per due crew (its best by greedy-value's rate with its
+            own drive; switching and re-fusing options are all kept).
+        patrolled_only: value back-feeding only into patrolled sections (an ablation).
         switching: plan switch operations (off: repairs, joins and re-fusing only; an ablation).
         mip_rel_gap: HiGHS stops at this relative gap (the ``paper`` preset: 1e-4, so that its
             30 s cap is what stops the search).
@@ -77,7 +80,7 @@ class MILPPolicy:
     def __init__(self, time_limit_s: float = 1.0, lookahead_h: float = 2.0, horizon_h: float = 48.0,
                  critical_weight: float = 2.0, travel_weight: float = 0.01, warm_start: bool = True,
                  mip_rel_gap: float = 1e-2, switching: bool = True, fallback: str = "greedy-value",
-                 patrolled_only: bool = False):
+                 patrolled_only: bool = False, max_candidates: int = 32):
         for name, v in (("time_limit_s", time_limit_s), ("lookahead_h", lookahead_h), ("horizon_h", horizon_h)):
             if not float(v) > 0:
                 raise ValueError(f"milp {name} = {v}: must be > 0")
@@ -94,6 +97,9 @@ class MILPPolicy:
         self.mip_rel_gap = float(mip_rel_gap)
         self.switching = bool(switching)
         self.patrolled_only = bool(patrolled_only)
+        if int(max_candidates) < 1:
+            raise ValueError(f"milp max_candidates = {max_candidates}: must be >= 1")
+        self.max_candidates = int(max_candidates)
         if fallback not in ("switch-greedy", "greedy-value"):
             raise ValueError(f"milp fallback = {fallback!r}: choose switch-greedy or greedy-value")
         self.fallback = (SwitchGreedyPolicy if fallback == "switch-greedy" else GreedyValuePolicy)(
@@ -279,7 +285,15 @@ class MILPPolicy:
             end = shift_left[k] if shift_left[k] > 0 else la
             # repairs and joins
             rep = L.block("repair")
-            for c in np.flatnonzero(feasible[rep] & known):
+            reps = np.flatnonzero(feasible[rep] & known)
+            if len(reps) > self.max_candidates:
+                # the crew's most promising repairs by greedy-value's rate with its own drive: the
+                # root node of a 350-binary epoch model outlasted a 1 s cap
+                rate = value_rate(comp, self.critical_weight, 0.1, self.jf)
+                hours = comp[:, _C.travel_10h] * TRAVEL_SCALE_H
+                rate = rate * np.maximum(hours, 1e-3) / np.maximum(t_comp + comp[:, _C.work_left_12h] * SHIFT_SCALE_H, 1e-3)
+                reps = reps[np.argsort(-rate[reps], kind="stable")[: self.max_candidates]]
+            for c in reps:
                 j = job_of_comp[int(c)]
                 start = float(t_comp[c]) + (CLEAR_ESTIMATE_H if clearing[j] else 0.0)
                 if start > la or cap_all[j] <= 0 or not np.isfinite(start):
