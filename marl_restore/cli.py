@@ -247,7 +247,7 @@ def _study(preset: str, cells: str, scenarios: int, workers: int, out: Path, mil
     """``eval --preset paper|paper-rules``: every cell of the study, then Tables II-IV."""
     from .eval import TaskError, evaluate
     from .eval.report import format_frame
-    from .eval.study import STUDIES, TITLES, parse_cells, paper_tables, save_study, study_configs
+    from .eval.study import STUDIES, TITLES, paper_tables, parse_cells, save_study, study_configs, with_methods
 
     if preset not in STUDIES:
         fail(f"--preset {preset!r}: choose none or one of {', '.join(STUDIES)}")
@@ -258,9 +258,7 @@ def _study(preset: str, cells: str, scenarios: int, workers: int, out: Path, mil
         except ValueError as exc:
             fail(str(exc))
     if methods:
-        from dataclasses import replace
-
-        study = replace(study, methods=methods)
+        study = with_methods(study, methods)
     if milp_cap is not None and not milp_cap > 0:
         fail(f"--milp-cap {milp_cap}: must be > 0 seconds")
     _writable_dir(out, "--out")

@@ -28,7 +28,7 @@ from . import report
 from .config import EvalConfig
 from .stats import summary_table
 
-__all__ = ["Study", "STUDIES", "study_configs", "paper_tables", "save_study", "gap_table", "parse_cells"]
+__all__ = ["Study", "STUDIES", "study_configs", "paper_tables", "save_study", "gap_table", "parse_cells", "with_methods"]
 
 
 @dataclass(frozen=True)
@@ -183,6 +183,11 @@ def _box_grid(df: pd.DataFrame, path: Path, study: Study) -> Path:
     with atomic_open(path, "wb") as fh:
         fig.savefig(fh, dpi=110, format="png")
     return path
+
+
+def with_methods(study: Study, methods) -> Study:
+    """The study with other methods (e.g. without one whose policy does not ship)."""
+    return replace(study, methods=tuple(methods))
 
 
 def parse_cells(text: str, study: Study) -> Study:

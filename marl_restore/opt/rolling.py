@@ -52,6 +52,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from ._highs import LinearModel, solve
 
@@ -193,8 +194,6 @@ class _Builder:
         self.row_hi.append(float(hi))
 
     def model(self) -> LinearModel:
-        import scipy.sparse as sp
-
         n = len(self.lo)
         A = sp.csr_matrix((self.rows_v, (self.rows_r, self.rows_c)), shape=(len(self.row_lo), n))
         return LinearModel(np.array(self.c), np.array(self.lo), np.array(self.hi), A, np.array(self.row_lo),
