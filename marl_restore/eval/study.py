@@ -33,14 +33,15 @@ __all__ = ["Study", "STUDIES", "study_configs", "paper_tables", "save_study", "g
 
 @dataclass(frozen=True)
 class Study:
-    """A named sweep. ``cells``: ``(feeder, (K, ...))``; ``milp_cap_s``: the MILP's per-replan cap."""
+    """A named sweep. ``cells``: ``(feeder, (K, ...))``; ``milp_preset``: the MILP's time cap
+    (:data:`marl_restore.policies.milp.PRESETS`; ``paper``: 30 s per replan)."""
 
     name: str
     rules: str
     cells: tuple[tuple[str, tuple[int, ...]], ...]
     methods: tuple[str, ...]
     n_scenarios: int = 300
-    milp_cap_s: float = 30.0
+    milp_preset: str = "paper"
 
 
 _CELLS = (("ieee13", (3, 6, 9)), ("ieee123", (6, 12, 18)))
@@ -55,14 +56,13 @@ def study_configs(study: Study, n_scenarios: int | None = None, workers: int = 2
                   milp_cap_s: float | None = None, **kw) -> list[EvalConfig]:
     """One :class:`EvalConfig` per cell (``kw``: any other EvalConfig field, e.g. ``batch_envs``)."""
     methods = tuple(methods or study.methods)
-    cap = float(study.milp_cap_s if milp_cap_s is None else milp_cap_s)
+    milp = {"preset": study.milp_preset} if milp_cap_s is None else {"time_limit_s": float(milp_cap_s)}
     out = []
     for feeder, ks in study.cells:
         for k in ks:
             cfg = EvalConfig(feeder=feeder, n_crews=int(k), methods=methods, family="mixed",
                              n_scenarios=int(n_scenarios or study.n_scenarios), split="test", workers=workers,
-                             preset=study.rules, policy_options={"milp": {"time_limit_s": cap}} if "milp" in methods
-                             else {}, **kw)
+                             preset=study.rules, policy_options={"milp": milp} if "milp" in methods else {}, **kw)
             out.append(cfg.validate())
     return out
 

@@ -50,8 +50,8 @@ _C, _K, _S = COLUMNS["component"], COLUMNS["crew"], COLUMNS["switch"]
 _F, _P, _E, _G = COLUMNS["fuse"], COLUMNS["section"], COLUMNS["road_edge"], COLUMNS["global"]
 _TYPES = _K.prefix("type_")
 _SKILLS = _K.prefix("skill_")
-#: the named presets: per-replan time cap (s) and HiGHS relative gap
-PRESETS = {"default": {"time_limit_s": 1.0, "mip_rel_gap": 1e-2}, "paper": {"time_limit_s": 30.0, "mip_rel_gap": 1e-4}}
+#: the named time caps per replan (s): ``preset="paper"`` is the paper's 30 s
+PRESETS = {"default": 1.0, "paper": 30.0}
 
 
 @register("milp")
@@ -59,8 +59,8 @@ class MILPPolicy:
     """Rolling-horizon MILP (see the module docstring).
 
     Args:
-        time_limit_s: hard cap on each replan (model build and HiGHS solve; default 1 s, the
-            ``paper`` preset 30 s).
+        time_limit_s: hard cap on each replan (model build and HiGHS solve); None: the preset's.
+        preset: ``"default"`` (1 s per replan) or ``"paper"`` (30 s, the paper's cap).
         lookahead_h: the window in which tasks are sequenced (a crew's candidates are the tasks
             it can start within it).
         horizon_h: planning horizon of the epoch model (the rest of the episode counts as the
@@ -73,14 +73,17 @@ class MILPPolicy:
             own drive; switching and re-fusing options are all kept).
         patrolled_only: value back-feeding only into patrolled sections (an ablation).
         switching: plan switch operations (off: repairs, joins and re-fusing only; an ablation).
-        mip_rel_gap: HiGHS stops at this relative gap (the ``paper`` preset: 1e-4, so that its
-            30 s cap is what stops the search).
+        mip_rel_gap: HiGHS stops at this relative gap, or at the cap (most epochs solve to it
+            well inside 1 s; the cap binds on the largest).
     """
 
-    def __init__(self, time_limit_s: float = 1.0, lookahead_h: float = 2.0, horizon_h: float = 48.0,
+    def __init__(self, time_limit_s: float | None = None, lookahead_h: float = 2.0, horizon_h: float = 48.0,
                  critical_weight: float = 2.0, travel_weight: float = 0.01, warm_start: bool = True,
                  mip_rel_gap: float = 1e-2, switching: bool = True, fallback: str = "greedy-value",
-                 patrolled_only: bool = False, max_candidates: int = 32):
+                 patrolled_only: bool = False, max_candidates: int = 32, preset: str = "default"):
+        if preset not in PRESETS:
+            raise ValueError(f"milp preset = {preset!r}: choose one of {', '.join(PRESETS)}")
+        time_limit_s = PRESETS[preset] if time_limit_s is None else time_limit_s
         for name, v in (("time_limit_s", time_limit_s), ("lookahead_h", lookahead_h), ("horizon_h", horizon_h)):
             if not float(v) > 0:
                 raise ValueError(f"milp {name} = {v}: must be > 0")

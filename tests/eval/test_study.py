@@ -22,7 +22,11 @@ def test_the_paper_study_is_the_papers_sweep():
     assert [(c.feeder, c.n_crews) for c in cfgs] == [("ieee13", 3), ("ieee13", 6), ("ieee13", 9),
                                                       ("ieee123", 6), ("ieee123", 12), ("ieee123", 18)]
     assert all(c.family == "mixed" and c.split == "test" and c.n_scenarios == 5 for c in cfgs)
-    assert cfgs[0].policy_options["milp"]["time_limit_s"] == 30.0
+    assert cfgs[0].policy_options["milp"] == {"preset": "paper"}
+    assert study_configs(s, 5, milp_cap_s=2.0)[0].policy_options["milp"] == {"time_limit_s": 2.0}
+    from marl_restore.policies import make_policy
+
+    assert make_policy("milp", preset="paper").time_limit_s == 30.0 and make_policy("milp").time_limit_s == 1.0
     assert study_configs(STUDIES["paper-rules"], 5)[0].preset == "paper"
 
 

@@ -161,6 +161,8 @@ def test_an_epoch_without_a_solution_makes_the_crew_hold(tiny_env, monkeypatch):
     ({"lookahead_h": -1}, "milp lookahead_h = -1: must be > 0"),
     ({"mip_rel_gap": 1.5}, "milp mip_rel_gap = 1.5: must be in"),
     ({"fallback": "oracle"}, "milp fallback = 'oracle'"),
+    ({"preset": "fast"}, "milp preset = 'fast': choose one of default, paper"),
+    ({"max_candidates": 0}, "milp max_candidates = 0: must be >= 1"),
 ])
 def test_bad_options_fail_with_one_line(kw, msg):
     with pytest.raises(ValueError, match=msg.replace("(", r"\(").replace("[", r"\[")) as ei:
