@@ -1,0 +1,181 @@
+"""Procedural radial feeders, written in the library's feeder-folder format.
+
+:func:`generate_feeder` draws one overhead distribution feeder from a seed and writes the files
+that :func:`marl_restore.grid.load_feeder` reads (``buses.csv``, ``branches.csv``, ``lines.csv``,
+``loads.csv``, ``critical_loads.csv``, ``protection.csv``, ``depots.csv``, ``settings.csv``):
+
+* a **trunk** from the substation (12.47 kV, three-phase) of ``trunk_km`` in 0.3-0.8 km spans
+  between buses, wandering at most 35 degrees from its heading;
+* **laterals** tapped off trunk buses, 0.4-2.5 km each in 0.2-0.6 km spans, roughly perpendicular
+  to the trunk, alternating sides;
+* **loads** on every non-source bus: lognormal kW (median 60 kW, the size of a pole-top
+  transformer group; clipped to 10-400 kW) at power factor 0.95; one to three critical loads
+  (clinic, shelter, water) on random buses;
+* **protection**: a breaker on the first trunk span, a recloser at about a third of the trunk,
+  a fuse at every lateral tap; sectionalizing switches on the trunk (one per about 2 km, the
+  first remote-controlled); **ties**: one or two normally open switches from a lateral end to the
+  nearest bus of another lateral (the back-feed paths switching plans use);
+* one or two **depots** near the substation and the far end.
+
+Impedances are those of a 336 kcmil ACSR line (0.31 + j0.41 ohm/km on the trunk, 1/0 ACSR on the
+laterals: 0.63 + j0.45 ohm/km). The territory is the feeder's extent. Everything is a function of
+``seed``: the same seed writes the same files.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["generate_feeder", "GENERATOR_DEFAULTS"]
+
+GENERATOR_DEFAULTS = {"trunk_km": (3.0, 8.0), "n_laterals": (4, 12), "base_kv_ll": 12.47}
+_FACILITIES = ("clinic", "shelter", "water")
+
+
+def _check(name: str, lo, hi, v) -> None:
+    if not (lo <= v <= hi):
+        raise ValueError(f"generate_feeder {name} = {v}: must be in [{lo}, {hi}]")
+
+
+def generate_feeder(folder: str | Path, seed: int, trunk_km: float | None = None, n_laterals: int | None = None,
+                    n_ties: int | None = None, name: str | None = None) -> Path:
+    """Write a random radial feeder to ``folder`` (created) and return the folder.
+
+    ``trunk_km``, ``n_laterals`` and ``n_ties`` default to draws from the seed (3-8 km, 4-12
+    laterals, 1-2 ties); ``name`` defaults to ``gen<seed>``.
+    """
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"generate_feeder seed = {seed!r}: must be an integer >= 0")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xFEED]))
+    trunk_km = float(rng.uniform(*GENERATOR_DEFAULTS["trunk_km"])) if trunk_km is None else float(trunk_km)
+    n_laterals = int(rng.integers(GENERATOR_DEFAULTS["n_laterals"][0], GENERATOR_DEFAULTS["n_laterals"][1] + 1)) \
+        if n_laterals is None else int(n_laterals)
+    n_ties = int(rng.integers(1, 3)) if n_ties is None else int(n_ties)
+    _check("trunk_km", 0.5, 50.0, trunk_km)
+    _check("n_laterals", 0, 60, n_laterals)
+    _check("n_ties", 0, 10, n_ties)
+    name = name or f"gen{int(seed)}"
+    kv = GENERATOR_DEFAULTS["base_kv_ll"]
+
+    buses = [("S", 0.0, 0.0)]
+    lines = []  # (name, from, to, km, kind) kind: trunk | lateral | switch | tie
+    heading = float(rng.uniform(0, 2 * math.pi))
+    # trunk
+    trunk = ["S"]
+    x = y = 0.0
+    done = 0.0
+    while done < trunk_km - 1e-9:
+        span = min(float(rng.uniform(0.3, 0.8)), trunk_km - done) if trunk_km - done > 0.35 else trunk_km - done
+        h = heading + float(rng.uniform(-0.6, 0.6))
+        x, y = x + span * math.cos(h), y + span * math.sin(h)
+        b = f"T{len(trunk)}"
+        buses.append((b, x, y))
+        lines.append((f"LT{len(trunk)}", trunk[-1], b, span, "trunk"))
+        trunk.append(b)
+        done += span
+    # laterals off trunk buses (not the source), alternating sides
+    taps = rng.choice(np.arange(1, len(trunk)), size=min(n_laterals, len(trunk) - 1), replace=False) \
+        if len(trunk) > 1 and n_laterals else np.zeros(0, int)
+    lateral_ends, lateral_buses = [], []
+    for i, t in enumerate(sorted(int(v) for v in taps)):
+        side = 1 if i % 2 == 0 else -1
+        h0 = heading + side * math.pi / 2 + float(rng.uniform(-0.4, 0.4))
+        tb = trunk[t]
+        bx, by = next((bx, by) for n, bx, by in buses if n == tb)
+        length = float(rng.uniform(0.4, 2.5))
+        prev, done_l, k, first = tb, 0.0, 0, True
+        members = []
+        while done_l < length - 1e-9:
+            span = min(float(rng.uniform(0.2, 0.6)), length - done_l)
+            bx, by = bx + span * math.cos(h0), by + span * math.sin(h0)
+            b = f"L{i}_{k}"
+            buses.append((b, bx, by))
+            lines.append((f"LL{i}_{k}", prev, b, span, "tap" if first else "lateral"))
+            members.append(b)
+            prev, done_l, k, first = b, done_l + span, k + 1, False
+        lateral_ends.append(prev)
+        lateral_buses.append(members)
+    xy = {n: (bx, by) for n, bx, by in buses}
+    # sectionalizing switches on the trunk: zero-length switch branches in series, about one per 2 km
+    n_sw = max(1, int(round(trunk_km / 2.0))) if len(trunk) > 3 else 0
+    sw_at = sorted(rng.choice(np.arange(2, len(trunk)), size=min(n_sw, len(trunk) - 2), replace=False).tolist()) \
+        if n_sw else []
+    switches = []
+    for j, t in enumerate(sw_at):  # split trunk bus T<t> into T<t> and T<t>s joined by the switch
+        b = trunk[t]
+        nb = f"{b}s"
+        bx, by = xy[b]
+        buses.append((nb, bx, by))
+        xy[nb] = (bx, by)
+        # every branch leaving b downstream now leaves nb
+        lines[:] = [(ln, nb if fr == b else fr, to, km, kind) for ln, fr, to, km, kind in lines]
+        switches.append((f"SW{j + 1}", b, nb, j == 0))
+    # ties: normally open, from a lateral end to the nearest bus of another lateral
+    ties = []
+    if len(lateral_buses) >= 2:
+        order = rng.permutation(len(lateral_buses))
+        for a in order[:n_ties]:
+            end = lateral_ends[int(a)]
+            ex, ey = xy[end]
+            best = min(((math.hypot(xy[b][0] - ex, xy[b][1] - ey), b) for j, mem in enumerate(lateral_buses)
+                        if j != int(a) for b in mem), default=None)
+            if best is not None and all(t[1] != end for t in ties):
+                ties.append((f"TIE{len(ties) + 1}", end, best[1], best[0]))
+    # loads
+    load_rows, crit = [], []
+    for n, _, _ in buses:
+        if n == "S" or n.endswith("s"):
+            continue
+        kw = float(np.clip(rng.lognormal(math.log(60.0), 0.6), 10.0, 400.0))
+        load_rows.append((f"LD_{n}", n, kw, kw * math.tan(math.acos(0.95))))
+    n_crit = int(rng.integers(1, 4))
+    for j, i in enumerate(rng.choice(len(load_rows), size=min(n_crit, len(load_rows)), replace=False)):
+        crit.append((load_rows[int(i)][0], _FACILITIES[j % len(_FACILITIES)]))
+    # protection
+    prot = [("BRK", lines[0][0], "breaker", "true")]
+    trunk_lines = [ln for ln in lines if ln[4] == "trunk"]
+    if len(trunk_lines) >= 3:
+        prot.append(("REC1", trunk_lines[len(trunk_lines) // 3][0], "recloser", "true"))
+    for ln in lines:
+        if ln[4] == "tap":
+            prot.append((f"F_{ln[0]}", ln[0], "fuse", "false"))
+    for sname, _, _, remote in switches:
+        prot.append((sname, sname, "switch", "true" if remote else "false"))
+    for tname, _, _, _ in ties:
+        prot.append((tname, tname, "switch", "false"))
+    # depots: near the substation and, for long feeders, near the far end
+    xs = np.array([p[0] for p in xy.values()])
+    ys = np.array([p[1] for p in xy.values()])
+    depots = [("D1", float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-0.5, 0.5)))]
+    if trunk_km > 5.0:
+        fx, fy = xy[trunk[-1]]
+        depots.append(("D2", fx + float(rng.uniform(-0.5, 0.5)), fy + float(rng.uniform(-0.5, 0.5))))
+    across = float(max(xs.max() - xs.min(), ys.max() - ys.min(), 1.0))
+    # write
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "buses.csv").write_text("bus,x,y,base_kv_ll,n_phases,is_source\n" + "".join(
+        f"{n},{bx - xs.min():.4f},{by - ys.min():.4f},{kv},3,{'true' if n == 'S' else 'false'}\n" for n, bx, by in buses))
+    imp = {"trunk": (0.31, 0.41), "tap": (0.63, 0.45), "lateral": (0.63, 0.45)}
+    line_rows = [f"{ln},{fr},{to},3,{km:.4f},km,,false,false,{imp[kind][0]},{imp[kind][1]}\n"
+                 for ln, fr, to, km, kind in lines]
+    line_rows += [f"{s},{a},{b},3,0,none,,true,false,,\n" for s, a, b, _ in switches]
+    line_rows += [f"{t},{a},{b},3,{km:.4f},km,,true,true,,\n" for t, a, b, km in ties]
+    (folder / "lines.csv").write_text("name,from_bus,to_bus,phases,length,length_unit,linecode,is_switch,normally_open,"
+                                      "r1_ohm_per_length_unit,x1_ohm_per_length_unit\n" + "".join(line_rows))
+    br = [f"Line.{ln},line,{fr},{to},3,false\n" for ln, fr, to, _, _ in lines]
+    br += [f"Line.{s},switch,{a},{b},3,false\n" for s, a, b, _ in switches]
+    br += [f"Line.{t},switch,{a},{b},3,true\n" for t, a, b, _ in ties]
+    (folder / "branches.csv").write_text("element,element_type,from_bus,to_bus,phases,normally_open\n" + "".join(br))
+    (folder / "loads.csv").write_text("name,bus,kw,kvar\n" + "".join(f"{n},{b},{kw:.1f},{kvar:.1f}\n"
+                                                                     for n, b, kw, kvar in load_rows))
+    (folder / "critical_loads.csv").write_text("load,facility\n" + "".join(f"{n},{f}\n" for n, f in crit))
+    (folder / "protection.csv").write_text("device,branch,kind,remote\n" + "".join(
+        f"{d},{b},{k},{r}\n" for d, b, k, r in prot))
+    (folder / "depots.csv").write_text("name,x_km,y_km\n" + "".join(
+        f"{n},{dx - xs.min():.4f},{dy - ys.min():.4f}\n" for n, dx, dy in depots))
+    (folder / "settings.csv").write_text(f"key,value\nname,{name}\nterritory_across_km,{across:.3f}\n")
+    return folder

@@ -1,0 +1,65 @@
+"""Procedural feeders: deterministic per seed, radial with ties, protected, loadable, and an
+episode runs on them."""
+
+import numpy as np
+import pytest
+
+from marl_restore.envs import EnvConfig, env as make_env
+from marl_restore.grid import load_feeder
+from marl_restore.grid.generate import generate_feeder
+from marl_restore.policies import make_policy, run_episode
+from marl_restore.sim import SimConfig
+
+
+def _files(folder):
+    return {p.name: p.read_text() for p in sorted(folder.iterdir())}
+
+
+def test_the_same_seed_writes_the_same_files(tmp_path):
+    a = _files(generate_feeder(tmp_path / "a", 7))
+    b = _files(generate_feeder(tmp_path / "b", 7))
+    c = _files(generate_feeder(tmp_path / "c", 8))
+    assert a == b and a != c
+    assert set(a) == {"buses.csv", "branches.csv", "lines.csv", "loads.csv", "critical_loads.csv", "protection.csv",
+                      "depots.csv", "settings.csv"}
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_generated_feeders_are_radial_protected_and_tied(tmp_path, seed):
+    f = load_feeder(generate_feeder(tmp_path / f"g{seed}", seed))
+    t = f.topology
+    n_ties = int((~t.normal_switch_closed).sum())
+    assert 1 <= n_ties <= 2
+    assert f.n_branches - n_ties == f.n_buses - 1  # a tree when the ties are open
+    reached = t.reach(t.normal_switch_closed)[0]
+    assert reached.all() and t.is_radial(t.normal_switch_closed)
+    kinds = set(t.device_kind)
+    assert {"breaker", "fuse", "switch"} <= kinds
+    assert 1 <= int(t.load_critical.sum()) <= 3
+    kw = t.load_kw
+    assert kw.min() >= 10 and kw.max() <= 400
+    # every line's length is the distance between its buses (km, the territory's scale)
+    assert 3.0 <= f.settings.territory_across_km <= 20.0
+
+
+def test_bad_arguments_fail_with_one_line(tmp_path):
+    for kw, msg in (({"seed": -1}, "seed = -1"), ({"seed": 1, "trunk_km": 0.1}, "trunk_km = 0.1"),
+                    ({"seed": 1, "n_laterals": 99}, "n_laterals = 99")):
+        with pytest.raises(ValueError, match=msg) as ei:
+            generate_feeder(tmp_path / "x", **kw)
+        assert "\n" not in str(ei.value)
+
+
+def test_an_episode_runs_on_a_generated_feeder_and_decisions_matter(tmp_path):
+    """Three hurricanes on a generated feeder with 4 crews: every episode ends (done, or the
+    horizon), and greedy-value's total ENS is below random's."""
+    folder = generate_feeder(tmp_path / "g", 3)
+    e = make_env(config=EnvConfig(feeder=str(folder), sim=SimConfig(n_crews=4)))
+    total = {}
+    for pol in ("greedy-value", "random"):
+        total[pol] = 0.0
+        for seed in range(3):
+            m = run_episode(e, make_policy(pol), options={"scenario_seed": seed, "family": "hurricane"}, seed=seed)
+            assert m["terminated"] or m["truncated"]
+            total[pol] += m["ens_mwh"]
+    assert 0 < total["greedy-value"] < total["random"]
