@@ -72,6 +72,27 @@ def _feeder(name: str):
         fail(str(exc))
 
 
+@app.command("generate-feeder")
+def generate_feeder_cmd(
+    out: Path = typer.Option(..., help="folder to write the feeder to"),
+    seed: int = typer.Option(0, min=0, help="the feeder's seed (the same seed writes the same files)"),
+    trunk_km: Optional[float] = typer.Option(None, help="trunk length (default: drawn, 3-8 km)"),
+    laterals: Optional[int] = typer.Option(None, help="number of laterals (default: drawn, 4-12)"),
+) -> None:
+    """Write a procedural radial feeder (trunk, laterals, protection, ties) as a feeder folder."""
+    from .grid import load_feeder
+    from .grid.generate import generate_feeder
+
+    _writable_dir(out, "--out")
+    try:
+        folder = generate_feeder(out, seed, trunk_km=trunk_km, n_laterals=laterals)
+        f = load_feeder(folder)
+    except ValueError as exc:
+        fail(str(exc))
+    console.print(f"{f.name}: {f.n_buses} buses, {f.components.n} components, {f.topology.n_sections} sections, "
+                  f"{f.topology.load_kw.sum():.0f} kW; written to {folder}")
+
+
 @app.command("import-dss")
 def import_dss_cmd(
     master: Path = typer.Argument(..., help="the OpenDSS master file (e.g. Master.dss)"),
