@@ -38,12 +38,14 @@ KEY_COLUMNS = ("method", "feeder", "n_crews", "family", "seed", "scenario", "fin
 #: metric columns from :func:`~marl_restore.policies.run_episode`, in order
 METRIC_COLUMNS = tuple(m.name for m in METRICS)
 #: wall-clock columns: the only ones that differ between two runs of the same configuration
-TIMING_COLUMNS = TIMING_METRICS + ("milp_solve_ms_mean", "milp_solve_ms_max", "milp_cap_hits")
+TIMING_COLUMNS = TIMING_METRICS
+#: wall-clock columns a policy adds to its own rows (the MILP's solve times, and the caps they hit)
+POLICY_TIMING_COLUMNS = ("milp_solve_ms_mean", "milp_solve_ms_max", "milp_cap_hits")
 
 
 def deterministic_columns(df: pd.DataFrame) -> list[str]:
     """The columns of ``df`` that are reproducible (everything but :data:`TIMING_COLUMNS`)."""
-    return [c for c in df.columns if c not in TIMING_COLUMNS]
+    return [c for c in df.columns if c not in TIMING_COLUMNS and c not in POLICY_TIMING_COLUMNS]
 
 
 # ---------------------------------------------------------------------------------------------- worker

@@ -83,7 +83,11 @@ def test_env_info_is_static_and_unprivileged(e):
     assert set(info) == {"feeder", "agents", "n_crews", "n_components", "n_switches", "hold", "ret", "graph_edges",
                          "component_xy_km", "component_class", "road_xy_km", "component_road_node",
                          "territory_across_km", "switch_op_h", "layout", "remote_op_h", "refuse_h",
-                         "patrol_speed_kmph", "join_factor"}
+                         "patrol_speed_kmph", "join_factor", "topology", "roads", "crew_speed_kmph", "horizon_h",
+                         "shift_h", "rest_h", "max_crews_per_job"}
+    # the static structure the rolling MILP reads: the feeder's own objects, no episode state
+    assert info["topology"] is u.feeder.topology and info["roads"] is u.feeder.roads
+    np.testing.assert_array_equal(info["crew_speed_kmph"], u.sim.fleet.speed_kmph)
     assert info["feeder"] == "ieee13" and info["agents"] == ("crew_0", "crew_1", "crew_2") and info["n_crews"] == 3
     n_c, n_s = u.feeder.components.n, len(u.feeder.topology.switch_names)
     assert (info["n_components"], info["n_switches"]) == (n_c, n_s)
@@ -96,7 +100,8 @@ def test_env_info_is_static_and_unprivileged(e):
     assert env_info(u).keys() == info.keys()
     e.reset(seed=2)
     again = env_info(e)
-    assert all(np.array_equal(again[k], info[k]) for k in info if k != "graph_edges")
+    assert all(np.array_equal(again[k], info[k]) for k in info if k not in ("graph_edges", "topology", "roads"))
+    assert again["topology"] is info["topology"] and again["roads"] is info["roads"]
 
 
 def test_random_policy_is_uniform_over_the_feasible_actions():
