@@ -17,6 +17,7 @@ scenarios and prints median ENS and runtime per replan per cap, as a table and a
 
     python benchmarks/bench_milp.py acceptance --scenarios 100 --bound runs/hr123/ieee123_K12.csv
     python benchmarks/bench_milp.py cap-curve --scenarios 30 --plot runs/milp_caps.png
+    python benchmarks/bench_milp.py cap-curve --caps 30 --table runs/milp_caps.csv   # one cap at a time
 """
 
 from __future__ import annotations
@@ -121,6 +122,14 @@ def cap_curve(args) -> None:
                      "cap_hits": int(df["milp_cap_hits"].sum()), "solves": int(df["milp_solves"].sum()), "wall_s": wall})
         print(rows[-1], flush=True)
     t = pd.DataFrame(rows)
+    if args.table:  # merge with the caps an earlier run measured (same scenarios), then plot all
+        path = Path(args.table)
+        if path.is_file():
+            old = pd.read_csv(path)
+            t = pd.concat([old[~old["cap_s"].isin(t["cap_s"])], t], ignore_index=True)
+        t = t.sort_values("cap_s").reset_index(drop=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        t.to_csv(path, index=False)
     print(f"\nmilp on ieee123 K=12, {args.scenarios} mixed test scenarios, HiGHS gap {args.gap:g}")
     print(t.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     if args.plot:
@@ -167,6 +176,7 @@ def main() -> None:
     c.add_argument("--caps", default="0.1,1,10,30")
     c.add_argument("--gap", type=float, default=1e-2, help="HiGHS relative gap (the policy's default)")
     c.add_argument("--plot", default="runs/milp_caps.png")
+    c.add_argument("--table", help="CSV of caps measured so far: this run's rows are merged in, and all are plotted")
     args = ap.parse_args()
     set_torch_threads(1)
     if args.cmd == "acceptance":

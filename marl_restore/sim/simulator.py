@@ -689,11 +689,16 @@ class Simulator:
             self.metrics.clearings += 1
             self._log("clear_end", crew=k, component=i)
         elif task == TaskKind.REFUSE:
-            self.net.refuse(i)
+            # checked again now, as a switch operation is: while the crew worked, another may have
+            # closed a tie into the lateral (re-fusing would close a loop) or a fault may have shown
+            done = bool(self.net.fuse_refusable()[i])
+            if done:
+                self.net.refuse(i)
             self.work.release("refuse", i, k)
-            self.metrics.refuses += 1
-            self._log("refuse_end", crew=k, fuse=self.feeder.topology.fuse_names[i])
-            self._after_network_change()
+            self.metrics.refuses += int(done)
+            self._log("refuse_end", crew=k, fuse=self.feeder.topology.fuse_names[i], operated=done)
+            if done:
+                self._after_network_change()
         elif task == TaskKind.PATROL:
             self.patrolled[i] = True
             self.work.release("patrol", i, k)

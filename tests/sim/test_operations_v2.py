@@ -308,3 +308,58 @@ def test_the_paper_preset_is_the_0_2_rule_set():
     assert (p.shift_h, p.rest_h, p.shift_starts_h, p.job_rule, p.switch_rules) == (12.0, 12.0, (), "fit", "paper")
     assert p.crew_types() == ("line",) * 4 and not (p.fuse_latch or p.patrols or p.tree_work or p.reveal_on_energize)
     assert p.max_crews_per_job == 1
+
+
+#: S -L1- A -L2- B (fuse F2 on L2), S -L3- D, and a SCADA tie D-B: the tie back-feeds F2's lateral
+LOOP = {
+    "buses.csv": "bus,x,y,base_kv_ll,n_phases,is_source\nS,0,0,4.16,3,true\nA,1,0,4.16,3,false\n"
+                 "B,2,0,4.16,3,false\nD,1,1,4.16,3,false\n",
+    "lines.csv": "name,from_bus,to_bus,phases,length,length_unit,linecode,is_switch,normally_open,"
+                 "r1_ohm_per_length_unit,x1_ohm_per_length_unit\n"
+                 "L1,S,A,3,0.075,km,,false,false,0.3,0.4\nL2,A,B,3,0.075,km,,false,false,0.3,0.4\n"
+                 "L3,S,D,3,0.075,km,,false,false,0.3,0.4\nTIE,D,B,3,0,none,,true,true,,\n",
+    "branches.csv": "element,element_type,from_bus,to_bus,phases,normally_open\n"
+                    "Line.L1,line,S,A,3,false\nLine.L2,line,A,B,3,false\nLine.L3,line,S,D,3,false\n"
+                    "Line.TIE,switch,D,B,3,true\n",
+    "loads.csv": "name,bus,kw,kvar\nLA,A,100,10\nLB,B,150,15\nLD,D,50,5\n",
+    "protection.csv": "device,branch,kind,remote\nBRK,L1,breaker,true\nF2,L2,fuse,false\nR3,L3,recloser,true\n"
+                      "TIE,TIE,switch,true\n",
+    "depots.csv": "name,x_km,y_km\nD1,0,0\n",
+    "settings.csv": "key,value\nname,loop4\nterritory_across_km,3\n",
+}
+
+
+def test_a_re_fuse_is_checked_again_when_its_work_ends(tmp_path):
+    """F2 blew on a fault on L2. Once L2 is repaired, crew 0 re-fuses F2 (0.5 h on site) while crew 1
+    closes the SCADA tie into B, which back-feeds the lateral. When crew 0's work ends, putting F2
+    back would close the loop S-A-B-D-S: the re-fuse is not done, the network stays radial, and B
+    stays served through the tie."""
+    for name, text in LOOP.items():
+        (tmp_path / name).write_text(text)
+    f = load_feeder(tmp_path)
+    sim = CheckedSimulator(f, cfg(n_crews=2, fleet=(("line", 2),)))
+    pole = c_of(f, "pole:L2:1")
+    xf_a = c_of(f, "xfmr:A")  # an unreported damaged transformer keeps the episode going
+    sim.reset(make_scenario(f, {pole: 1.0, xf_a: 1.0}, confirm={xf_a: 100.0}))
+    f2 = f.topology.fuse_names.index("F2")
+    tie = f.topology.switch_names.index("TIE")
+    assert sim.net.blown[f2]
+    sim.apply(0, sim.layout.action("repair", pole))
+    sim.apply(1, sim.layout.hold)
+    sim.advance()  # the repair ends: both crews are due
+    assert not sim.net.damaged[pole] and sim.due_crews() == [0, 1]
+    refuse, close = sim.layout.action("refuse", f2), sim.layout.action("switch", tie)
+    assert sim.mask(0)[refuse] == 1 and sim.mask(1)[close] == 1  # F2 still open: no loop yet
+    sim.apply(0, refuse)
+    sim.apply(1, close)
+    for _ in range(20):
+        if any(e["event"] == "refuse_end" for e in sim.log) or sim.done:
+            break
+        sim.advance()
+        for k in sim.due_crews():
+            sim.apply(k, sim.layout.hold)
+    end = [e for e in sim.log if e["event"] == "refuse_end"]
+    assert end and end[-1]["operated"] is False
+    assert sim.net.blown[f2] and sim.metrics.refuses == 0
+    assert f.topology.is_radial(sim.net.switch_closed, sim.net.blown)
+    assert sim.net.switch_closed[tie] and sim.net.served_kw == pytest.approx(200.0)  # B and D; A's transformer is out
