@@ -106,7 +106,9 @@ def acceptance(args) -> None:
 
 
 def cap_curve(args) -> None:
-    caps = [float(c) for c in args.caps.split(",")]
+    caps = [] if args.plot_only else [float(c) for c in args.caps.split(",")]
+    if args.plot_only and not args.table:
+        raise SystemExit("--plot-only plots the rows of --table CSV: give --table")
     rows = []
     for cap in caps:
         cfg = EvalConfig(feeder="ieee123", n_crews=12, methods=("milp",), family="mixed", n_scenarios=args.scenarios,
@@ -121,7 +123,8 @@ def cap_curve(args) -> None:
                      "solve_ms_max": float(df["milp_solve_ms_max"].max()),
                      "cap_hits": int(df["milp_cap_hits"].sum()), "solves": int(df["milp_solves"].sum()), "wall_s": wall})
         print(rows[-1], flush=True)
-    t = pd.DataFrame(rows)
+    t = pd.DataFrame(rows, columns=["cap_s", "median_ens", "total_ens", "ms_per_replan", "solve_ms_mean",
+                                    "solve_ms_max", "cap_hits", "solves", "wall_s"])
     if args.table:  # merge with the caps an earlier run measured (same scenarios), then plot all
         path = Path(args.table)
         if path.is_file():
@@ -139,10 +142,10 @@ def cap_curve(args) -> None:
         fig = Figure(figsize=(9, 3.6))
         FigureCanvasAgg(fig)
         ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
-        ax1.plot(t["cap_s"], t["median_ens"], "o-")
+        ax1.plot(t["cap_s"], t["total_ens"], "o-")
         ax1.set_xscale("log")
         ax1.set_xlabel("time cap per replan (s)")
-        ax1.set_ylabel("median ENS (MWh)")
+        ax1.set_ylabel(f"total ENS over the {args.scenarios} storms (MWh)")
         ax2.plot(t["cap_s"], t["ms_per_replan"], "o-", label="median per replan")
         ax2.plot(t["cap_s"], t["solve_ms_max"], "s--", label="slowest replan")
         ax2.set_xscale("log")
@@ -177,6 +180,7 @@ def main() -> None:
     c.add_argument("--gap", type=float, default=1e-2, help="HiGHS relative gap (the policy's default)")
     c.add_argument("--plot", default="runs/milp_caps.png")
     c.add_argument("--table", help="CSV of caps measured so far: this run's rows are merged in, and all are plotted")
+    c.add_argument("--plot-only", action="store_true", help="run nothing: print and plot the rows of --table")
     args = ap.parse_args()
     set_torch_threads(1)
     if args.cmd == "acceptance":
