@@ -56,7 +56,7 @@ import scipy.sparse as sp
 
 from ._highs import LinearModel, solve
 
-__all__ = ["EpochProblem", "EpochPlan", "solve_epoch", "epoch_edges_h"]
+__all__ = ["EpochProblem", "EpochPlan", "solve_epoch", "epoch_edges_h", "worked_h"]
 
 
 def epoch_edges_h(lookahead_h: float = 2.0, horizon_h: float = 48.0, window_step_h: float = 1.0) -> np.ndarray:
@@ -200,7 +200,7 @@ class _Builder:
                            np.array(self.row_hi), np.array(self.integer))
 
 
-def _worked_h(t: np.ndarray, start: float, stop: float, after: float = 0.0) -> np.ndarray:
+def worked_h(t: np.ndarray, start: float, stop: float, after: float = 0.0) -> np.ndarray:
     """Hours worked by each time ``t`` on an interval ``[start, stop)``, counting only after ``after``."""
     lo = max(start, after)
     return np.clip(np.minimum(t, stop) - lo, 0.0, None)
@@ -275,7 +275,7 @@ def solve_epoch(p: EpochProblem, time_limit_s: float = 1.0, warm: dict | None = 
     pool_terms_p: list[tuple[np.ndarray, float]] = []  # (p columns, work)
     for j in needed:
         d = max(float(p.work_h[j]), 1e-3)
-        base = np.minimum(1.0, p.base_rate[j] * _worked_h(t1, 0.0, float(p.base_until_h[j])))
+        base = np.minimum(1.0, p.base_rate[j] * worked_h(t1, 0.0, float(p.base_until_h[j])))
         # pool: cumulative fraction, growing after its release by at most pool_rate per hour
         rel = max(float(p.pool_release_h[j]), L)
         avail = np.clip(t1 - np.maximum(t0, rel), 0.0, None)
@@ -295,8 +295,8 @@ def solve_epoch(p: EpochProblem, time_limit_s: float = 1.0, warm: dict | None = 
         prog = {}
         for a in cands:
             s, r, stop = float(p.cand_start_h[a]), float(p.cand_rate[a]), float(p.cand_shift_end_h[a])
-            prog[a] = np.minimum(1.0, r * _worked_h(t1, s, stop) / d)
-            hrs = _worked_h(t1, s, min(stop, s + d / max(r, 1e-9)), after=L)
+            prog[a] = np.minimum(1.0, r * worked_h(t1, s, stop) / d)
+            hrs = worked_h(t1, s, min(stop, s + d / max(r, 1e-9)), after=L)
             if hrs.any():
                 pool_terms_x.append((int(x[a]), hrs))
         fj = np.empty(T, np.int64)

@@ -35,11 +35,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from ..envs.observation import COLUMNS, SHIFT_SCALE_H, TRAVEL_SCALE_H
-from ..opt.rolling import EpochProblem, epoch_edges_h, solve_epoch
+from ..opt.rolling import EpochProblem, epoch_edges_h, solve_epoch, worked_h
 from ..sim.fleet import TYPE_NAMES
 from .heuristics import CLEAR_ESTIMATE_H, GreedyValuePolicy, SwitchGreedyPolicy, value_rate
 from .protocol import register
@@ -123,8 +122,7 @@ class MILPPolicy:
         self.max_crews = int(env_info["max_crews_per_job"])
         self.comp_node = np.asarray(roads.component_node, np.int64)
         self.comp_leg = np.asarray(roads.component_leg_km, float)
-        self.eff_km = np.asarray(roads.effective_length_km, float)
-        self.edges = np.asarray(roads.edges, np.int64)
+        self._hops: dict = {}  # switch-to-switch drives of this feeder
         # loads per section (critical ones weighted), and those behind each service transformer
         w = topo.load_kw * (1.0 + self.critical_weight * topo.load_critical) / 1000.0
         load_sec = topo.bus_section[topo.load_bus]
@@ -198,11 +196,7 @@ class MILPPolicy:
     def _road_hours(self, obs: dict, nodes: np.ndarray) -> np.ndarray:
         """Free-flow hours per km-equivalent from each node in ``nodes`` to every road node on the
         open segments (shape (len(nodes), n_nodes)); multiply by ``rho / speed``."""
-        open_ = obs["road_edge"][:, _E.open] > 0.5
-        e = self.edges[open_]
-        n = self.roads.n_nodes
-        w = self.eff_km[open_]
-        adj = sp.csr_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
+        adj = self.roads.adjacency(obs["road_edge"][:, _E.open] > 0.5)
         return np.atleast_2d(dijkstra(adj, directed=False, indices=np.asarray(nodes, np.int64)))
 
     def problem(self, observation: dict, t: float, me: int) -> EpochProblem:
@@ -266,6 +260,7 @@ class MILPPolicy:
         # ---- travel of the due crews
         others = [k for k in due_idx if k != me]
         node_h = self._road_hours(obs, obs["crew_node"][others]) if others else None
+        comp_cls = np.argmax(comp[:, _C.prefix("cls_")], axis=1)
         for pos, k in enumerate(due_idx):
             if k == me:
                 t_comp = comp[:, _C.travel_10h] * TRAVEL_SCALE_H
@@ -282,8 +277,7 @@ class MILPPolicy:
                 feasible = mask.copy()  # the acting crew's view, restricted to this crew's skills
                 rep = L.block("repair")
                 skill = crew[k, _SKILLS] > 0
-                cls = np.argmax(comp[:, _C.prefix("cls_")], axis=1)
-                feasible[rep] = mask[rep] & skill[cls]
+                feasible[rep] = mask[rep] & skill[comp_cls]
                 feasible[rep] &= ~(comp[:, _C.claimed_self] > 0)  # the acting crew's own claim
             end = shift_left[k] if shift_left[k] > 0 else la
             # repairs and joins
@@ -361,7 +355,7 @@ class MILPPolicy:
                 spans.append((a, a + shift_h))
                 a += shift_h + rest_h
             for lo, hi in spans:
-                pool += _worked(t1, max(lo, free_at, la), hi)
+                pool += worked_h(t1, max(lo, free_at, la), hi)
         return EpochProblem(
             edges_h=edges, lookahead_h=la, work_h=work_all, base_rate=base_all,
             base_until_h=np.full(nj, np.inf), pool_release_h=rel_all, pool_rate=pool_rate, cap=cap_all,
@@ -448,17 +442,8 @@ class MILPPolicy:
     def _hop_h(self, s1: int, s2: int) -> float:
         """Free-flow drive between two switches (all roads open; the slowest crew's speed), h."""
         key = (s1, s2)
-        cache = self.__dict__.setdefault("_hops", {})
-        if key not in cache:
+        if key not in self._hops:
             a, b = self.topo.switch_comp[s1], self.topo.switch_comp[s2]
-            n = self.roads.n_nodes
-            e = self.edges
-            w = self.eff_km
-            adj = sp.csr_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
-            d = dijkstra(adj, directed=False, indices=[int(self.comp_node[a])])[0][int(self.comp_node[b])]
-            cache[key] = float(d + self.comp_leg[a] + self.comp_leg[b]) / float(self.speed.min())
-        return cache[key]
-
-
-def _worked(t: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    return np.clip(np.minimum(t, hi) - lo, 0.0, None)
+            d = dijkstra(self.roads.adjacency(), directed=False, indices=[int(self.comp_node[a])])[0][int(self.comp_node[b])]
+            self._hops[key] = float(d + self.comp_leg[a] + self.comp_leg[b]) / float(self.speed.min())
+        return self._hops[key]
