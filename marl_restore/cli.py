@@ -93,6 +93,41 @@ def generate_feeder_cmd(
                   f"{f.topology.load_kw.sum():.0f} kW; written to {folder}")
 
 
+@app.command("plot-training")
+def plot_training_cmd(
+    runs: list[Path] = typer.Argument(..., help="training run folders (each with tb/)"),
+    out: Path = typer.Option(..., help="PNG to write"),
+    label: list[str] = typer.Option([], help="a legend label per run, in order (default: the folder names)"),
+    reference: list[str] = typer.Option([], help="a dashed level, LABEL=VALUE (e.g. a teacher's validation ENS); repeatable"),
+    title: str = typer.Option("", help="figure title"),
+) -> None:
+    """Plot validation ENS against updates and wall time from runs' TensorBoard scalars."""
+    from .train.curves import learning_curve, plot_learning_curves  # lazy: tensorboard and matplotlib
+
+    if label and len(label) != len(runs):
+        fail(f"--label: {len(label)} label(s) for {len(runs)} run(s); give one per run or none")
+    refs = {}
+    for r in reference:
+        name, sep, value = r.rpartition("=")
+        try:
+            refs[name] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name:
+            fail(f"--reference {r!r}: expected LABEL=VALUE, e.g. greedy-value=98.4")
+    labels = label or [p.name for p in runs]
+    try:
+        png = plot_learning_curves(dict(zip(labels, runs)), out, refs, title)
+        for lab, run in zip(labels, runs):
+            rows = learning_curve(run)
+            best = min(rows, key=lambda r: r["value"])
+            console.print(f"{lab}: {len(rows)} evaluations, first {rows[0]['value']:.2f} MWh (update {rows[0]['update']}), "
+                          f"best {best['value']:.2f} MWh (update {best['update']}, {best['minutes']:.1f} min)")
+    except (FileNotFoundError, ValueError) as exc:
+        fail(str(exc))
+    console.print(f"written {png}")
+
+
 @app.command("import-dss")
 def import_dss_cmd(
     master: Path = typer.Argument(..., help="the OpenDSS master file (e.g. Master.dss)"),
@@ -414,6 +449,9 @@ def train(
     seed: int = typer.Option(0, min=0, help="training seed"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     init_from: Optional[Path] = typer.Option(None, help="start from this checkpoint's weights (fine-tuning)"),
+    encoder: str = typer.Option("gnn", help="gnn (message passing over feeder and roads) | mlp (each node alone: the ablation)"),
+    memory: str = typer.Option("gru", help="gru (per-crew recurrent memory) | none (feed-forward: the ablation)"),
+    critic: str = typer.Option("central", help="central (MAPPO: the critic pools the whole graph) | local (IPPO)"),
     rollout_envs: int = typer.Option(8, min=1, help="episodes each rollout worker plays at once (one batched forward)"),
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads of the learner (rollout workers use 1)"),
     device: str = typer.Option("cpu", help="learner device: cpu, or cuda / cuda:N when a GPU is present"),
@@ -440,7 +478,8 @@ def train(
                          eval_scenarios=eval_scenarios, horizon_h=horizon_h, expert=expert, dagger=dagger, lr=lr,
                          bc_aggregate=bc_aggregate,
                          entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0,
-                         value_coef=value_coef, rollout_envs=rollout_envs, torch_threads=torch_threads, device=device,
+                         value_coef=value_coef, encoder=encoder, memory=memory, critic=critic,
+                         rollout_envs=rollout_envs, torch_threads=torch_threads, device=device,
                          backend=backend, address=address)
     except (ValueError, FileExistsError, FileNotFoundError, CheckpointError, BackendUnavailable) as exc:
         fail(str(exc))

@@ -19,7 +19,7 @@ import torch
 from .. import __version__
 from .._atomic import atomic_open
 from ..envs.observation import FEATURES
-from .policy_net import RestorationPolicyNet
+from .policy_net import CRITICS, ENCODERS, MEMORIES, RestorationPolicyNet
 
 __all__ = ["SCHEMA_VERSION", "CheckpointError", "save_checkpoint", "load_checkpoint", "load_model",
            "model_from_checkpoint", "feature_layout"]
@@ -117,8 +117,10 @@ def _check_model_config(mc, path) -> None:
         v = mc.get(key, lo)
         if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
             raise CheckpointError(f"{path}: model_config {key} = {v!r} is outside [{lo}, {hi}]")
-    if mc.get("conv", "sage") not in ("sage", "gatv2"):
-        raise CheckpointError(f"{path}: model_config conv = {mc.get('conv')!r} is not 'sage' or 'gatv2'")
+    for key, allowed in (("conv", ("sage", "gatv2")), ("encoder", ENCODERS), ("memory", MEMORIES),
+                         ("critic", tuple(CRITICS))):
+        if key in mc and mc[key] not in allowed:
+            raise CheckpointError(f"{path}: model_config {key} = {mc[key]!r} is not one of {', '.join(allowed)}")
 
 
 def model_from_checkpoint(ck: dict, path="checkpoint") -> RestorationPolicyNet:

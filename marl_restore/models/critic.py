@@ -1,4 +1,4 @@
-"""Centralized, agent-specific critic."""
+"""Critics: the centralized, agent-specific one of MAPPO and the local one of IPPO."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from torch_geometric.nn import global_mean_pool
 from . import rows
 from .graph import GLOBAL_DIM
 
-__all__ = ["CentralCritic"]
+__all__ = ["CentralCritic", "LocalCritic", "CRITICS", "make_critic"]
 
 POOLED_TYPES = ("bus", "component", "road", "crew")
 
@@ -24,11 +24,14 @@ class CentralCritic(nn.Module):
     (B, H), ``h`` (B, G) -> (B,).
     """
 
+    #: the node types whose mean embedding the critic reads
+    pooled_types: tuple[str, ...] = POOLED_TYPES
+
     def __init__(self, hidden: int = 64, gru_hidden: int = 128, mlp_hidden: int | None = None):
         super().__init__()
         mlp_hidden = mlp_hidden or 2 * hidden
         self.hidden, self.gru_hidden = hidden, gru_hidden
-        in_dim = len(POOLED_TYPES) * hidden + GLOBAL_DIM + hidden + gru_hidden
+        in_dim = len(self.pooled_types) * hidden + GLOBAL_DIM + hidden + gru_hidden
         self.mlp = nn.Sequential(nn.Linear(in_dim, mlp_hidden), nn.ReLU(), nn.Linear(mlp_hidden, mlp_hidden), nn.ReLU(),
                                  nn.Linear(mlp_hidden, 1))
         self.reset_parameters()
@@ -41,14 +44,16 @@ class CentralCritic(nn.Module):
     def forward(self, emb: dict[str, Tensor], batch: dict[str, Tensor], global_x: Tensor, crew_self: Tensor,
                 h: Tensor) -> Tensor:
         B = global_x.shape[0]
-        pooled = [global_mean_pool(emb[t], batch[t], size=B) for t in POOLED_TYPES]
+        pooled = [global_mean_pool(emb[t], batch[t], size=B) for t in self.pooled_types]
         return self.mlp(torch.cat(pooled + [global_x, crew_self, h], -1)).squeeze(-1)
 
-    @staticmethod
-    def pool_stack(emb: dict[str, Tensor]) -> Tensor:
+    def pool_stack(self, emb: dict[str, Tensor]) -> Tensor:
         """Stacked form of the pooling: ``emb`` {t: (N_t, B, H)} -> the mean embedding of each pooled
-        node type, (B, len(POOLED_TYPES) * H)."""
-        return torch.cat([rows.mean0(emb[t]) for t in POOLED_TYPES], -1)
+        node type, (B, len(pooled_types) * H)."""
+        if not self.pooled_types:
+            e = emb["crew"]
+            return e.new_zeros(e.shape[1], 0)
+        return torch.cat([rows.mean0(emb[t]) for t in self.pooled_types], -1)
 
     def head(self, pooled: Tensor, global_x: Tensor, crew_self: Tensor, h: Tensor) -> Tensor:
         """The MLP on ``[pooled, global_x, crew_self, h]`` (row-stable) -> (B,)."""
@@ -56,3 +61,24 @@ class CentralCritic(nn.Module):
 
     def __repr__(self) -> str:
         return f"{self.__class__.__name__}(hidden={self.hidden}, gru_hidden={self.gru_hidden})"
+
+
+class LocalCritic(CentralCritic):
+    r"""IPPO's critic: the value of the acting crew's decision from what that crew's actor reads
+    itself, its own embedding (H), its memory (G) and the global features (GLOBAL_DIM), without the mean
+    embeddings of the whole graph that :class:`CentralCritic` adds.
+
+    Shapes: as :class:`CentralCritic` (``emb`` and ``batch`` are accepted and not read).
+    """
+
+    pooled_types = ()
+
+
+#: ``"central"``: MAPPO's critic over the pooled graph; ``"local"``: IPPO's, on the crew's own view
+CRITICS = {"central": CentralCritic, "local": LocalCritic}
+
+
+def make_critic(kind: str, hidden: int, gru_hidden: int) -> CentralCritic:
+    if kind not in CRITICS:
+        raise ValueError(f"critic must be one of {tuple(CRITICS)}, got {kind!r}")
+    return CRITICS[kind](hidden, gru_hidden)

@@ -11,7 +11,7 @@ from torch_geometric.nn import GATv2Conv, GINEConv, HeteroConv, SAGEConv
 from . import rows
 from .graph import CREW_EDGES, EDGE_ATTR_DIM, EDGE_ATTR_TYPES, MESSAGE_EDGE_TYPES, NODE_DIMS, GraphStack
 
-__all__ = ["HeteroEncoder"]
+__all__ = ["HeteroEncoder", "NodeMLPEncoder", "ENCODERS", "make_encoder"]
 
 CONVS = ("sage", "gatv2")
 
@@ -187,6 +187,70 @@ class HeteroEncoder(nn.Module):
 
     def __repr__(self) -> str:
         return f"{self.__class__.__name__}(hidden={self.hidden}, layers={self.layers}, conv={self.conv!r})"
+
+
+class NodeMLPEncoder(nn.Module):
+    r"""The ablation of :class:`HeteroEncoder` without the graph: every node is embedded from its own
+    features only, by the same input layer and ``layers`` residual rounds of a per-type MLP instead
+    of message passing, ``h_t <- LayerNorm(h_t + ReLU(Linear_t(h_t)))``.
+
+    The actor still scores each component, switch, fuse, section and road segment from that
+    target's own embedding and the acting crew's context, so the network runs on any feeder, as the
+    GNN does; what it lacks is every relation between nodes (which bus feeds which, where a crew
+    stands on the roads, which crews share a node). The critic's pooled means are its only view of
+    the whole state.
+
+    Shapes: as :class:`HeteroEncoder` (the edges are accepted and not read).
+    """
+
+    node_types = tuple(NODE_DIMS)
+
+    def __init__(self, hidden: int = 64, layers: int = 2):
+        super().__init__()
+        self.hidden, self.layers = hidden, layers
+        self.inp = nn.ModuleDict({t: nn.Linear(d, hidden) for t, d in NODE_DIMS.items()})
+        self.mlps = nn.ModuleList(nn.ModuleDict({t: nn.Linear(hidden, hidden) for t in NODE_DIMS}) for _ in range(layers))
+        self.norms = nn.ModuleList(nn.ModuleDict({t: nn.LayerNorm(hidden) for t in NODE_DIMS}) for _ in range(layers))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        for m in self.modules():
+            if m is not self and hasattr(m, "reset_parameters"):
+                m.reset_parameters()
+
+    def _rounds(self, h: dict, lin) -> dict:
+        for mlps, norms in zip(self.mlps, self.norms):
+            h = {t: F.layer_norm(h[t] + lin(h[t], mlps[t]).relu(), (self.hidden,), norms[t].weight, norms[t].bias,
+                                 norms[t].eps) for t in self.node_types}
+        return h
+
+    def forward(self, x_dict: dict[str, Tensor], edge_index_dict: dict | None = None, edge_attr_dict: dict | None = None,
+                out_types: tuple[str, ...] | None = None) -> dict[str, Tensor]:
+        h = {t: torch.relu(self.inp[t](x_dict[t])) for t in self.node_types}
+        return self._rounds(h, lambda x, m: m(x))
+
+    def forward_stack(self, s: GraphStack, last: tuple[str, ...] | None = None) -> tuple[dict, dict]:
+        """Embeddings {t: (N_t, B, H)} of a :class:`~.graph.GraphStack` (row-stable), all of them
+        final (``last`` is accepted for :class:`HeteroEncoder`'s interface)."""
+        h = {t: rows.linear(s.x[t], self.inp[t].weight, self.inp[t].bias).relu() for t in self.node_types}
+        h = self._rounds(h, lambda x, m: rows.linear(x, m.weight, m.bias))
+        return h, h
+
+    def finish_stack(self, s: GraphStack, h: dict, prev: dict, types: tuple[str, ...]) -> dict:
+        return h
+
+    def __repr__(self) -> str:
+        return f"{self.__class__.__name__}(hidden={self.hidden}, layers={self.layers})"
+
+
+#: ``"gnn"``: :class:`HeteroEncoder`; ``"mlp"``: :class:`NodeMLPEncoder` (no message passing)
+ENCODERS = ("gnn", "mlp")
+
+
+def make_encoder(kind: str, hidden: int, layers: int, conv: str, heads: int) -> nn.Module:
+    if kind not in ENCODERS:
+        raise ValueError(f"encoder must be one of {ENCODERS}, got {kind!r}")
+    return HeteroEncoder(hidden, layers, conv, heads) if kind == "gnn" else NodeMLPEncoder(hidden, layers)
 
 
 # ---------------------------------------------------------------------------------------------- stacked convs

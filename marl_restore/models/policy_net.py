@@ -17,12 +17,12 @@ from torch_geometric.data import Batch, HeteroData
 
 from . import rows
 from .actor import CrewActor, assemble_actions, masked_distribution, select_actions
-from .critic import CentralCritic
-from .encoder import HeteroEncoder
+from .critic import CRITICS, make_critic
+from .encoder import ENCODERS, make_encoder
 from .graph import GLOBAL_DIM, SEGMENT_EDGES, TARGET_KINDS, GraphStack, node_batch, node_counts
-from .memory import CrewMemory
+from .memory import MEMORIES, CrewMemory
 
-__all__ = ["Encoding", "PolicyOutput", "RestorationPolicyNet", "ACTOR_TYPES"]
+__all__ = ["Encoding", "PolicyOutput", "RestorationPolicyNet", "ACTOR_TYPES", "ENCODERS", "MEMORIES", "CRITICS"]
 
 #: the node types whose final embeddings the actor reads (the critic pools every type)
 ACTOR_TYPES = ("component", "crew")
@@ -81,6 +81,12 @@ class RestorationPolicyNet(nn.Module):
         conv: ``"sage"`` or ``"gatv2"``.
         gru_hidden: GRU state size G.
         heads: GATv2 heads.
+        encoder: ``"gnn"`` (:class:`~.encoder.HeteroEncoder`, the default) or ``"mlp"``
+            (:class:`~.encoder.NodeMLPEncoder`: each node from its own features, no message passing).
+        memory: ``"gru"`` (the default) or ``"none"`` (a feed-forward layer of the same width: no
+            memory of the crew's past decisions).
+        critic: ``"central"`` (MAPPO's, over the pooled graph; the default) or ``"local"`` (IPPO's:
+            the acting crew's embedding, memory and the global features only).
 
     Shapes: ``forward(batch, h)`` with a :class:`HeteroData` or :class:`Batch` of B graphs (any mix
     of feeders), or a :class:`~.graph.GraphStack` of B decisions on one feeder, and ``h`` (B, G) ->
@@ -88,21 +94,29 @@ class RestorationPolicyNet(nn.Module):
     same bits whichever other decisions share its batch.
     """
 
-    def __init__(self, hidden: int = 64, layers: int = 2, conv: str = "sage", gru_hidden: int = 128, heads: int = 1):
+    def __init__(self, hidden: int = 64, layers: int = 2, conv: str = "sage", gru_hidden: int = 128, heads: int = 1,
+                 encoder: str = "gnn", memory: str = "gru", critic: str = "central"):
         super().__init__()
         self.hidden, self.layers, self.conv, self.gru_hidden, self.heads = hidden, layers, conv, gru_hidden, heads
-        self.encoder = HeteroEncoder(hidden, layers, conv, heads)
-        self.memory = CrewMemory(hidden + GLOBAL_DIM, gru_hidden)
+        self.encoder_kind, self.memory_kind, self.critic_kind = encoder, memory, critic
+        self.encoder = make_encoder(encoder, hidden, layers, conv, heads)
+        self.memory = CrewMemory(hidden + GLOBAL_DIM, gru_hidden, memory)
         self.actor = CrewActor(hidden, ctx_dim=hidden + gru_hidden)
-        self.critic = CentralCritic(hidden, gru_hidden)
+        self.critic = make_critic(critic, hidden, gru_hidden)
 
     def reset_parameters(self) -> None:
         for m in (self.encoder, self.memory, self.actor, self.critic):
             m.reset_parameters()
 
     def config(self) -> dict:
-        return {"hidden": self.hidden, "layers": self.layers, "conv": self.conv, "gru_hidden": self.gru_hidden,
-                "heads": self.heads}
+        c = {"hidden": self.hidden, "layers": self.layers, "conv": self.conv, "gru_hidden": self.gru_hidden,
+             "heads": self.heads}
+        # the ablations' keys only where they differ: the default network's config (and checkpoints) as before
+        for key, value, default in (("encoder", self.encoder_kind, "gnn"), ("memory", self.memory_kind, "gru"),
+                                    ("critic", self.critic_kind, "central")):
+            if value != default:
+                c[key] = value
+        return c
 
     @classmethod
     def from_config(cls, config: dict) -> "RestorationPolicyNet":
@@ -140,7 +154,7 @@ class RestorationPolicyNet(nn.Module):
 
     def step_memory(self, x: Tensor, h: Tensor) -> Tensor:
         """One GRU step (row-stable): ``x`` (B, H + GLOBAL_DIM), ``h`` (B, G) -> (B, G)."""
-        return rows.gru_cell(self.memory.cell, x, h)
+        return self.memory.step(x, h)
 
     def decode(self, enc: Encoding, new_h: Tensor) -> tuple[Tensor, Tensor | None]:
         """Actor logits (B, n_actions) (raw; mask with ``enc.mask``) and critic values (B,) (None for

@@ -33,15 +33,23 @@ def _pad_rows(x: Tensor) -> Tensor:
 
 def linear(x: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tensor:
     """``F.linear(x, weight, bias)`` over the last dim of ``x`` (any leading dims), row-stable."""
-    if weight.shape[0] > 1 and x.numel() >= MIN_ROWS * x.shape[-1] > 0:
-        return F.linear(x, weight, bias)
+    n_out = weight.shape[0]
+    if n_out < MIN_ROWS:
+        # a GEMV, or a GEMM with few outputs, sums in an order that depends on the row count (a GEMV)
+        # or on where each row lies in memory (MKL's narrow kernels on AVX-512 and AVX2 machines alike):
+        # pad to MIN_ROWS outputs with zero weights, whose kernel is stable
+        weight = torch.cat([weight, weight.new_zeros(MIN_ROWS - n_out, weight.shape[1])])
+        bias = None if bias is None else torch.cat([bias, bias.new_zeros(MIN_ROWS - n_out)])
+    k = x.shape[-1]
+    if n_out < MIN_ROWS and k % MIN_ROWS:  # and their inputs to whole 64-byte rows
+        x = F.pad(x, (0, MIN_ROWS - k % MIN_ROWS))
+        weight = F.pad(weight, (0, MIN_ROWS - k % MIN_ROWS))
+    if x.numel() >= MIN_ROWS * x.shape[-1] > 0:
+        y = F.linear(x, weight, bias)
+        return y if n_out >= MIN_ROWS else y[..., :n_out].contiguous()
     lead = x.shape[:-1]
     x2 = x.reshape(-1, x.shape[-1])
     n = x2.shape[0]
-    n_out = weight.shape[0]
-    if n_out == 1:  # a GEMV: its reduction order depends on n; pad to a GEMM with MIN_ROWS outputs
-        weight = torch.cat([weight, weight.new_zeros(MIN_ROWS - 1, weight.shape[1])])
-        bias = None if bias is None else torch.cat([bias, bias.new_zeros(MIN_ROWS - 1)])
     y = F.linear(_pad_rows(x2), weight, bias)[:n, :n_out]
     return y.reshape(*lead, n_out)
 
@@ -54,10 +62,14 @@ def linear_sum(xs: list[Tensor], weights: list[Tensor], bias: Tensor | None = No
     n = x2[0].shape[0]
     if n < MIN_ROWS:
         x2 = [_pad_rows(x) for x in x2]
+    n_out = weights[0].shape[0]
+    if n_out < MIN_ROWS:  # few outputs: pad them, as in :func:`linear`
+        weights = [torch.cat([w, w.new_zeros(MIN_ROWS - n_out, w.shape[1])]) for w in weights]
+        bias = None if bias is None else torch.cat([bias, bias.new_zeros(MIN_ROWS - n_out)])
     y = F.linear(x2[0], weights[0], bias)
     for x, w in zip(x2[1:], weights[1:]):
         y = torch.addmm(y, x, w.t())
-    return y[:n].reshape(*lead, weights[0].shape[0])
+    return y[:n, :n_out].reshape(*lead, n_out)
 
 
 def mlp(seq: nn.Sequential, x: Tensor) -> Tensor:

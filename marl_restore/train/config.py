@@ -10,6 +10,12 @@ from ..policies.heuristics import EXPERTS as HEURISTIC_EXPERTS
 from ..sim.config import MAX_CREWS, SimConfig
 from ..workers import check_backend
 
+#: the network variants (the values of :class:`~marl_restore.models.RestorationPolicyNet`'s ``encoder``,
+#: ``memory`` and ``critic``; listed here so that validating a config does not load torch)
+ENCODERS = ("gnn", "mlp")
+MEMORIES = ("gru", "none")
+CRITICS = ("central", "local")
+
 __all__ = ["TrainConfig", "EXPERTS"]
 
 #: the policies behaviour cloning can imitate: the heuristics and the rolling MILP
@@ -46,6 +52,12 @@ class TrainConfig:
         layers: message-passing rounds.
         conv: ``"sage"`` or ``"gatv2"``.
         gru_hidden: GRU state size.
+        encoder: ``"gnn"`` (message passing over the feeder and road graphs) or ``"mlp"`` (the
+            ablation: each node embedded from its own features only).
+        memory: ``"gru"`` (per-crew recurrent memory) or ``"none"`` (a feed-forward layer instead).
+        critic: ``"central"`` (MAPPO: the critic pools the whole decision graph) or ``"local"``
+            (IPPO: the critic sees what the acting crew's actor reads, its own embedding, memory and
+            the global features).
         reward: team reward weights of the environment.
         reward_scale: rewards are multiplied by this before GAE (keeps returns about O(1)).
         eval_every: evaluate greedily on the validation seeds every this many updates (0: never,
@@ -103,6 +115,9 @@ class TrainConfig:
     layers: int = 2
     conv: str = "sage"
     gru_hidden: int = 128
+    encoder: str = "gnn"
+    memory: str = "gru"
+    critic: str = "central"
     reward: RewardWeights = field(default_factory=RewardWeights)
     reward_scale: float = 0.1
     eval_every: int = 10
@@ -174,6 +189,9 @@ class TrainConfig:
             bad("expert", f"choose one of {', '.join(EXPERTS)}")
         if self.conv not in ("sage", "gatv2"):
             bad("conv", "choose 'sage' or 'gatv2'")
+        for name, allowed in (("encoder", ENCODERS), ("memory", MEMORIES), ("critic", CRITICS)):
+            if getattr(self, name) not in allowed:
+                bad(name, f"choose one of {', '.join(allowed)}")
         if not isinstance(self.reward, RewardWeights):
             bad("reward", "must be a marl_restore.envs.config.RewardWeights")
         self.reward.validate()
@@ -215,6 +233,11 @@ class TrainConfig:
             return self.eval_crews
         ks = sorted(self.crews)
         return tuple(sorted({ks[0], ks[len(ks) // 2], ks[-1]}))
+
+    def model_kwargs(self) -> dict:
+        """The :class:`~marl_restore.models.RestorationPolicyNet` arguments of this config."""
+        return {"hidden": self.hidden, "layers": self.layers, "conv": self.conv, "gru_hidden": self.gru_hidden,
+                "encoder": self.encoder, "memory": self.memory, "critic": self.critic}
 
     def entropy_coef(self, update: int) -> float:
         """Linear schedule from ``entropy_coef_start`` (update 1) to ``entropy_coef_end`` (last)."""

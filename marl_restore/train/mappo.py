@@ -264,7 +264,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
     device = torch.device(cfg.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"TrainConfig.device = {cfg.device!r}: torch sees no CUDA device here; use 'cpu'")
-    net = RestorationPolicyNet(cfg.hidden, cfg.layers, cfg.conv, cfg.gru_hidden).to(device)
+    net = RestorationPolicyNet(**cfg.model_kwargs()).to(device)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
     vnorm = RunningMeanStd()
     start, best = 1, -math.inf
@@ -327,6 +327,10 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
             if cfg.eval_every:  # the cloned policy is a candidate too (update 0): PPO may not improve on it
                 best = validate(0)["reward"]
                 save_checkpoint(out / "best.pt", net, optimizer, cfg, 0, best, extra())
+        elif ck is None and init_from is not None and cfg.eval_every and cfg.updates:
+            # fine-tuning: the starting weights are the first candidate (update 0), and the curve starts there
+            best = validate(0)["reward"]
+            save_checkpoint(out / "best.pt", net, optimizer, cfg, 0, best, extra())
         # ---------------------------------------------------------------- PPO
         task = bar.add_task("ppo", total=cfg.updates, completed=start - 1, info="") if bar and cfg.updates else None
         for update in range(start, cfg.updates + 1):
