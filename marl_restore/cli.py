@@ -259,10 +259,10 @@ def _policy_options(policy: str, checkpoint: Optional[Path], feeder_name: str, m
             fail(f"--checkpoint is for a learned method (mappo, imitation); {policy!r} takes none")
         return {}
     from .models.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
-    from .policies import pretrained_path, shipped_feeders
+    from .policies import shipped_feeders, shipped_policy
 
     if checkpoint is None:
-        shipped = pretrained_path(feeder_name, policy)
+        shipped = shipped_policy(feeder_name, policy)
         if shipped is None:
             fail(f"{policy}: no policy ships for feeder {feeder_name!r} (shipped: "
                  f"{', '.join(shipped_feeders(policy)) or 'none'}); give --checkpoint PATH")

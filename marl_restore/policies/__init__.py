@@ -14,13 +14,13 @@ from .episode import (METRIC, METRICS, TIMING_METRICS, EpisodeJob, Metric, revea
                       timing_summary)
 from .heuristics import GreedyValuePolicy, SwitchGreedyPolicy, TravelAwarePolicy, switch_rate, value_rate
 from .hindsight import HindsightPolicy
-from .pretrained import pretrained_path, shipped_feeders
+from .pretrained import pretrained_path, shipped_feeders, shipped_policy
 from .protocol import (BatchPolicy, HoldPolicy, Policy, RandomPolicy, available_policies, env_info, make_policy,
                        policy_class, policy_module, register)
 
 __all__ = ["BatchPolicy", "EpisodeJob", "GreedyValuePolicy", "HindsightPolicy", "HoldPolicy", "LearnedPolicy", "METRIC", "METRICS", "Metric", "Policy", "RandomPolicy", "reveal_truth",
            "SwitchGreedyPolicy", "TIMING_METRICS", "TravelAwarePolicy", "available_policies", "env_info", "make_policy",
-           "policy_class", "policy_module", "pretrained_path", "register", "run_episode", "run_episodes", "shipped_feeders", "switch_rate", "timing_summary", "value_rate"]
+           "policy_class", "policy_module", "pretrained_path", "register", "run_episode", "run_episodes", "shipped_feeders", "shipped_policy", "switch_rate", "timing_summary", "value_rate"]
 
 _LAZY = {"LearnedPolicy": "learned"}
 

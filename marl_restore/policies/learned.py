@@ -23,7 +23,7 @@ from ..models.actor import masked_distribution
 from ..models.checkpoint import load_checkpoint, model_from_checkpoint
 from ..models.graph import GraphBuilder, builder_for
 from ..models.policy_net import RestorationPolicyNet
-from .pretrained import pretrained_path, shipped_feeders
+from .pretrained import shipped_feeders, shipped_policy
 from .protocol import register
 
 __all__ = ["LearnedPolicy", "ImitationPolicy", "forward_groups", "Decisions"]
@@ -154,7 +154,7 @@ class LearnedPolicy:
     def reset(self, env_info: dict, seed: int | None = None) -> None:
         if self.net is None:
             kind = self.shipped_kind
-            p = pretrained_path(str(env_info["feeder"]), kind)
+            p = shipped_policy(str(env_info["feeder"]), kind)  # the feeder's own, else multi.pt
             if p is None:
                 raise FileNotFoundError(
                     f"{kind}: no checkpoint for feeder {env_info['feeder']!r}: give one (checkpoint=PATH, or "

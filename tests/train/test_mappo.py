@@ -149,9 +149,18 @@ def test_mappo_policy_explain_and_act(toy_feeder, tmp_path, monkeypatch):
     assert torch.count_nonzero(pol.h) == 0
 
 
-def test_mappo_without_checkpoint_is_clear(toy_feeder):
-    pol = make_policy("mappo")
+def test_mappo_without_checkpoint_is_clear(toy_feeder, monkeypatch):
+    import marl_restore.policies.learned as learned
+    from marl_restore.policies.pretrained import pretrained_path
+
     e = env(config=EnvConfig(feeder=toy_feeder, family="hurricane", sim=SimConfig(n_crews=2)))
+    pol = make_policy("mappo")
+    if pretrained_path("multi") is not None:  # a feeder without its own policy gets the many-feeder one
+        pol.reset(env_info(e))
+        assert pol.loaded_from == pretrained_path("multi")
+    # and without that either, the error says what to do
+    monkeypatch.setattr(learned, "shipped_policy", lambda feeder, kind="mappo": None)
+    pol = make_policy("mappo")
     with pytest.raises(FileNotFoundError, match="no checkpoint for feeder 'toy6'"):
         pol.reset(env_info(e))
 
