@@ -218,12 +218,16 @@ def test_bad_checkpoint(case, cmd, tmp_path):
     assert not (tmp_path / "out" / "results.csv").exists()
 
 
-def test_mappo_on_a_folder_feeder_without_checkpoint(tmp_path):
+def test_a_learned_policy_on_a_folder_feeder_without_checkpoint(tmp_path):
     f = feeder_copy(tmp_path, "myfeeder")
     _settings("name", "myfeeder")(f)
-    line = assert_one_line_error(run_cli("simulate", "--feeder", f, "--policy", "mappo", cwd=tmp_path),
+    # no imitation policy ships for it (nor a many-feeder one): a one-line error says what to give
+    line = assert_one_line_error(run_cli("simulate", "--feeder", f, "--policy", "imitation", cwd=tmp_path),
                                  "--checkpoint PATH", "myfeeder")
     assert "checkpoint=PATH" not in line
+    # mappo falls back to the shipped many-feeder policy, multi.pt
+    res = run_cli("simulate", "--feeder", f, "--policy", "mappo", "--crews", "2", "--horizon-h", "24", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
 
 
 # ---------------------------------------------------------------------------------------------- replays
