@@ -91,13 +91,15 @@ def tables(df: pd.DataFrame, labels: list[str]) -> tuple[pd.DataFrame, pd.DataFr
         for m in [BASELINE] + labels:
             d = dk[dk["method"] == m]
             row = {"K": int(k), "method": m, "n": len(d), "ENS median": f"{d['ens_mwh'].median():.2f}",
-                   "ENS mean": f"{d['ens_mwh'].mean():.2f}", "crit t95 median (min)": f"{d['crit_t95_min'].median():.0f}"}
+                   "ENS total": f"{d['ens_mwh'].sum():,.0f}", "crit t95 median (min)": f"{d['crit_t95_min'].median():.0f}"}
+            ref_total = dk[dk["method"] == ref]["ens_mwh"].sum()
             if m == ref:
-                row.update({"median paired diff vs mappo": "-", "Wilcoxon p": "-", "mappo better": "-"})
+                row.update({f"total vs {ref}": "-", "Wilcoxon p": "-", f"{ref} better / worse": "-"})
             else:
                 r = pc[(pc["a"] == ref) & (pc["b"] == m)].iloc[0]
-                row.update({"median paired diff vs mappo": f"{0.0 - r['median_diff']:+.2f}", "Wilcoxon p": f"{r['p_value']:.2g}",
-                            "mappo better": f"{100 * r['a_beats_b']:.0f}% / {100 * r['b_beats_a']:.0f}%"})
+                row.update({f"total vs {ref}": f"{100 * (d['ens_mwh'].sum() / ref_total - 1):+.1f} %",
+                            "Wilcoxon p": f"{r['p_value']:.2g}",
+                            f"{ref} better / worse": f"{100 * r['a_beats_b']:.0f}% / {100 * r['b_beats_a']:.0f}%"})
             rows.append(row)
     per_k = pd.DataFrame(rows)
     effect = df.pivot_table(index="method", columns="n_crews", values="ens_mwh", aggfunc="median")
