@@ -33,7 +33,10 @@ def _accumulator(run: str | Path):
 def read_scalars(run: str | Path, tags: Sequence[str] | None = None) -> dict[str, list[tuple[int, float, float]]]:
     """``{tag: [(step, wall_time_s, value), ...]}`` of a run folder's (or ``tb/`` folder's) scalars,
     each list sorted by step; the latest event wins where a resumed run logged a step twice."""
-    ea = _accumulator(run)
+    return _scalars(_accumulator(run), tags)
+
+
+def _scalars(ea, tags: Sequence[str] | None) -> dict[str, list[tuple[int, float, float]]]:
     have = ea.Tags()["scalars"]
     out = {}
     for tag in (have if tags is None else [t for t in tags if t in have]):
@@ -50,7 +53,7 @@ def learning_curve(run: str | Path, tag: str = CURVE_TAG) -> list[dict]:
     if tag not in ea.Tags()["scalars"]:
         raise ValueError(f"{run}: no {tag!r} scalars (was the run trained with eval_every > 0?)")
     t0 = ea.FirstEventTimestamp()
-    return [{"update": s, "minutes": (w - t0) / 60.0, "value": v} for s, w, v in read_scalars(run, [tag])[tag]]
+    return [{"update": s, "minutes": (w - t0) / 60.0, "value": v} for s, w, v in _scalars(ea, [tag])[tag]]
 
 
 def plot_learning_curves(runs: Mapping[str, str | Path], out: str | Path, references: Mapping[str, float] | None = None,
