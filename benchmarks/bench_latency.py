@@ -8,7 +8,7 @@ one in the same invocation; the load average is printed with each figure.
 * ``single``: observations from a random-policy rollout (``--feeder``, ``--crews``); each decision
   timed end to end -- graph build (``GraphBuilder.build``, or ``GraphBuilder.stack`` where the
   library has it) + network forward (actor and critic) + masked greedy action -- with the shipped
-  checkpoint of the feeder (or a fresh network, ``--fresh``, for ``--conv gatv2``). p50 / p95 in
+  checkpoint of the feeder, else ``multi.pt`` (or a fresh network, ``--fresh``, for ``--conv gatv2``). p50 / p95 in
   ms; where the library has it, also ``actor_only`` (``value=False``: the critic's part skipped,
   as ``LearnedPolicy`` runs a decision unless ``explain()`` asks for the value).
 * ``eval``: ``evaluate()`` of the ``mappo`` method on ``--scenarios`` test scenarios, one worker,
@@ -62,10 +62,13 @@ def _single(args) -> dict:
     stacked = hasattr(builder, "stack")
     build = (lambda o, k: builder.stack([o], [k])) if stacked else builder.build
     torch.manual_seed(0)
-    if args.fresh or pretrained_path(args.feeder) is None:
+    # the feeder's own shipped policy, else multi.pt (what ``mappo`` plays; spelled with
+    # pretrained_path, which older versions compared side by side also have)
+    shipped = pretrained_path(args.feeder) or pretrained_path("multi")
+    if args.fresh or shipped is None:
         net = RestorationPolicyNet(conv=args.conv, heads=2 if args.conv == "gatv2" else 1).eval()
     else:
-        net = load_model(pretrained_path(args.feeder))
+        net = load_model(shipped)
     h = net.initial_state(args.crews)
     t_b, t_all = [], []
     with torch.inference_mode():

@@ -1,15 +1,19 @@
 """Transfer: learned policies on their own feeders, zero-shot on the other IEEE feeder, and on
 procedural feeders held out from training, each paired against ``greedy-value``.
 
-Policies: ``--policy LABEL=CHECKPOINT`` (repeatable; default: the shipped per-feeder ``imitation``
-files and ``multi.pt`` where shipped). Cases: ieee13 K=6 and ieee123 K=12 (the 300-storm mixed test
+Policies: ``--policy LABEL=CHECKPOINT`` (repeatable; default: the shipped per-feeder ``mappo`` and
+``imitation`` files, labelled ``mappo/ieee13`` etc., and ``multi.pt``). Cases: ieee13 K=6 and ieee123 K=12 (the 300-storm mixed test
 split by default), ``--generated SEEDS`` (feeders written by ``generate-feeder`` with these seeds,
 which must not be among the training feeders' seeds; K = ``--generated-crews``) and, with
 ``--ieee8500 N``, N storms of the IEEE 8500-node feeder with 30 crews.
 
 For each case and policy the table gives median and total ENS, median critical t95, the paired
 Wilcoxon p against ``greedy-value`` and the share of storms it wins; zero-shot 13 -> 123 is summed up
-as the share of the in-domain gain over ``greedy-value`` (in total ENS) that it keeps.
+as the share of the in-domain gain over ``greedy-value`` (in total ENS) that it keeps, for every label
+prefix P with both ``P/ieee13`` and ``P/ieee123`` policies.
+
+Each case's results are kept in ``--out`` as CSV; a run evaluates only the labels not yet there, so a
+label must name one checkpoint (delete the CSV after changing what a label points to).
 
     python benchmarks/bench_transfer.py [--scenarios 300] [--generated 101,102] [--ieee8500 10]
         [--policy NAME=PATH ...] [--out runs/transfer]
@@ -34,10 +38,11 @@ BASELINE = "greedy-value"
 
 def default_policies() -> dict[str, str]:
     out = {}
-    for feeder in ("ieee13", "ieee123"):
-        p = pretrained_path(feeder, "imitation")
-        if p is not None:
-            out[f"imitation/{feeder}"] = str(p)
+    for kind in ("mappo", "imitation"):
+        for feeder in ("ieee13", "ieee123"):
+            p = pretrained_path(feeder, kind)
+            if p is not None:
+                out[f"{kind}/{feeder}"] = str(p)
     p = pretrained_path("multi")
     if p is not None:
         out["multi"] = str(p)
@@ -45,22 +50,27 @@ def default_policies() -> dict[str, str]:
 
 
 def run_case(feeder: str, k: int, n: int, policies: dict[str, str], workers: int, cache: Path) -> pd.DataFrame:
+    """Every policy and the baseline on one case; methods already in the case's cached CSV are not
+    evaluated again (adding a ``--policy`` evaluates only that policy)."""
     name = Path(feeder).name
     path = cache / f"{name}_K{k}_n{n}.csv"
-    if path.is_file():
-        df = pd.read_csv(path)
-        if set(policies) | {BASELINE} <= set(df["method"]):
-            return df[df["method"].isin(set(policies) | {BASELINE})]
+    wanted = set(policies) | {BASELINE}
+    frames = [pd.read_csv(path)] if path.is_file() else []
+    have = set(frames[0]["method"]) if frames else set()
     common = dict(feeder=feeder, n_crews=k, n_scenarios=n, split="test", workers=workers)
-    frames = [evaluate(EvalConfig(methods=(BASELINE,), **common), progress=True)]
+    if BASELINE not in have:
+        frames.append(evaluate(EvalConfig(methods=(BASELINE,), **common), progress=True))
     for label, ck in policies.items():
+        if label in have:
+            continue
         df = evaluate(EvalConfig(methods=("mappo",), policy_options={"mappo": {"checkpoint": ck}}, **common),
                       progress=True)
         frames.append(df.assign(method=label))
     df = pd.concat(frames, ignore_index=True)
     df = df[df["method"] != "hindsight-bound"].assign(case=f"{name} K={k}")
-    df.to_csv(path, index=False)
-    return df
+    if not wanted <= have:
+        df.to_csv(path, index=False)
+    return df[df["method"].isin(wanted)]
 
 
 def case_rows(df: pd.DataFrame, labels: list[str]) -> list[dict]:
@@ -111,11 +121,15 @@ def main() -> None:
     table = pd.DataFrame(rows)
     text = f"# Transfer\n\n{to_markdown(table)}\n"
     # zero-shot 13 -> 123: the share of the in-domain gain over greedy-value kept
-    if "imitation/ieee13" in policies and "imitation/ieee123" in policies and ("ieee123", 12) in frames:
+    prefixes = sorted({lab[: -len("/ieee13")] for lab in policies if lab.endswith("/ieee13")}
+                      & {lab[: -len("/ieee123")] for lab in policies if lab.endswith("/ieee123")})
+    if ("ieee123", 12) in frames:
         d = frames[("ieee123", 12)].groupby("method")["ens_mwh"].sum()
-        gain_in, gain_zero = d[BASELINE] - d["imitation/ieee123"], d[BASELINE] - d["imitation/ieee13"]
-        text += (f"\nZero-shot ieee13 -> ieee123 (K=12): in-domain gain over greedy-value {gain_in:,.0f} MWh, "
-                 f"zero-shot gain {gain_zero:,.0f} MWh: {100 * gain_zero / gain_in:.0f} % kept.\n")
+        for pre in prefixes:
+            gain_in, gain_zero = d[BASELINE] - d[f"{pre}/ieee123"], d[BASELINE] - d[f"{pre}/ieee13"]
+            kept = f"{100 * gain_zero / gain_in:.0f} % kept" if gain_in > 0 else "no in-domain gain to keep"
+            text += (f"\nZero-shot {pre}/ieee13 on ieee123 (K=12): in-domain gain over greedy-value "
+                     f"{gain_in:,.0f} MWh ({pre}/ieee123), zero-shot gain {gain_zero:,.0f} MWh: {kept}.\n")
     (out / "transfer.md").write_text(text)
     print(text)
 

@@ -30,6 +30,9 @@ class TrainConfig:
         feeders: feeders to train on (built-in names or feeder folders); several = mixed-feeder training.
         crews: crew counts K sampled per episode, e.g. ``(3, 4, 5, 6, 7, 8, 9)``.
         family: scenario family, or ``"mixed"`` (hurricane, flood, combined, shifted in equal shares).
+            Each episode task carries its own family, passed to the environment at reset;
+            :meth:`env_config` therefore builds a ``"mixed"`` environment whatever this field says,
+            and this field (through the task lists) decides what is trained and validated on.
         updates: PPO updates (each: collect, then ``epochs`` passes over the batch).
         episodes_per_update: episodes collected per update.
         workers: rollout worker processes (0: collect in the learner process).

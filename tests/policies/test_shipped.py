@@ -9,11 +9,12 @@ from marl_restore.policies import env_info, make_policy, pretrained_path, run_ep
 def test_multi_is_shipped_and_is_not_a_feeder():
     multi = pretrained_path("multi")
     assert multi is not None and multi.is_file()
-    assert "multi" not in shipped_feeders() and {"ieee13", "ieee123"} <= set(shipped_feeders())
+    assert "multi" not in shipped_feeders() and "ieee13" in shipped_feeders()
     ck = load_checkpoint(multi)
     assert {"ieee13", "ieee123"} <= set(ck["feeders"]) and len(ck["feeders"]) > 2 and ck["optimizer"] is None
     assert shipped_policy("ieee13") == pretrained_path("ieee13")  # a feeder's own policy comes first
     assert shipped_policy("my_feeder") == multi
+    assert shipped_policy("ieee123") == multi  # no ieee123 policy measured better than multi.pt (0.6)
     assert shipped_policy("my_feeder", "imitation") is None  # no many-feeder imitation ships
 
 

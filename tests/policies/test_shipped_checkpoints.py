@@ -7,7 +7,7 @@ import torch
 
 from marl_restore.envs import env as make_env
 from marl_restore.models.checkpoint import CheckpointError, feature_layout, load_checkpoint
-from marl_restore.policies import env_info, make_policy, pretrained_path
+from marl_restore.policies import env_info, make_policy, pretrained_path, shipped_policy
 
 #: the 0.3 component block (the operations-v2 features were added after it)
 OLD_COMPONENT = ["known_damaged", "est_repair_12h", "travel_10h", "reachable", "value_mw", "critical", "claimed_other",
@@ -17,7 +17,7 @@ OLD_COMPONENT = ["known_damaged", "est_repair_12h", "travel_10h", "reachable", "
 
 @pytest.mark.parametrize("feeder,k", [("ieee13", 6), ("ieee123", 12)])
 def test_shipped_checkpoints_load_and_play_legal_actions(feeder, k):
-    path = pretrained_path(feeder)
+    path = shipped_policy(feeder)  # ieee123 has no file of its own: multi.pt
     ck = load_checkpoint(path)
     assert ck["features"] == feature_layout() and ck["optimizer"] is None
     e = make_env(feeder, k, "hurricane")
