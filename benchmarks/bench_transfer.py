@@ -3,9 +3,10 @@ procedural feeders held out from training, each paired against ``greedy-value``.
 
 Policies: ``--policy LABEL=CHECKPOINT`` (repeatable; default: the shipped per-feeder ``mappo`` and
 ``imitation`` files, labelled ``mappo/ieee13`` etc., and ``multi.pt``). Cases: ieee13 K=6 and
-ieee123 K=12 (the 300-storm mixed test split by default), ``--generated SEEDS`` (feeders written by ``generate-feeder`` with these seeds,
-which must not be among the training feeders' seeds; K = ``--generated-crews``) and, with
-``--ieee8500 N``, N storms of the IEEE 8500-node feeder with 30 crews.
+ieee123 K=12 (the 300-storm mixed test split by default), ``--generated SEEDS`` (feeders written by
+``generate-feeder`` with these seeds, which must not be among the training feeders' seeds;
+K = ``--generated-crews``) and, with ``--ieee8500 N``, N storms of the IEEE 8500-node feeder with
+30 crews.
 
 For each case and policy the table gives median and total ENS, median critical t95, the paired
 Wilcoxon p against ``greedy-value`` and the share of storms it wins; zero-shot 13 -> 123 is summed up
