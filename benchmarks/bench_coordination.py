@@ -88,11 +88,11 @@ def tables(df: pd.DataFrame, labels: list[str]) -> tuple[pd.DataFrame, pd.DataFr
     ref = labels[0]
     for k, dk in df.groupby("n_crews"):
         pc = paired_comparison(dk, "ens_mwh", [ref] + [m for m in labels[1:]] + [BASELINE])
+        ref_total = dk[dk["method"] == ref]["ens_mwh"].sum()
         for m in [BASELINE] + labels:
             d = dk[dk["method"] == m]
             row = {"K": int(k), "method": m, "n": len(d), "ENS median": f"{d['ens_mwh'].median():.2f}",
                    "ENS total": f"{d['ens_mwh'].sum():,.0f}", "crit t95 median (min)": f"{d['crit_t95_min'].median():.0f}"}
-            ref_total = dk[dk["method"] == ref]["ens_mwh"].sum()
             if m == ref:
                 row.update({f"total vs {ref}": "-", "Wilcoxon p": "-", f"{ref} better / worse": "-"})
             else:

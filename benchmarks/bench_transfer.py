@@ -77,6 +77,7 @@ def run_case(feeder: str, k: int, n: int, policies: dict[str, str], workers: int
 def case_rows(df: pd.DataFrame, labels: list[str]) -> list[dict]:
     rows = []
     pc = paired_comparison(df, "ens_mwh", [BASELINE] + labels)
+    gv = df[df["method"] == BASELINE]["ens_mwh"].sum()
     for m in [BASELINE] + labels:
         d = df[df["method"] == m]
         row = {"case": df["case"].iloc[0], "policy": m, "n": len(d), "median ENS": f"{d['ens_mwh'].median():.2f}",
@@ -85,7 +86,6 @@ def case_rows(df: pd.DataFrame, labels: list[str]) -> list[dict]:
             row.update({"vs greedy-value (total)": "-", "Wilcoxon p": "-", "wins / losses": "-"})
         else:
             r = pc[(pc["a"] == BASELINE) & (pc["b"] == m)].iloc[0]
-            gv = df[df["method"] == BASELINE]["ens_mwh"].sum()
             row.update({"vs greedy-value (total)": f"{100 * (d['ens_mwh'].sum() / gv - 1):+.1f} %",
                         "Wilcoxon p": f"{r['p_value']:.2g}",
                         "wins / losses": f"{100 * r['b_beats_a']:.0f}% / {100 * r['a_beats_b']:.0f}%"})
