@@ -443,6 +443,8 @@ def train(
     lr: float = typer.Option(3e-4, help="Adam learning rate"),
     entropy_coef: float = typer.Option(0.01, min=0.0, help="entropy bonus at the first update (decays to a tenth)"),
     value_coef: float = typer.Option(0.5, min=0.0, help="weight of the value loss (lower it when fine-tuning on a feeder with other returns)"),
+    reward: str = typer.Option("", help="team reward weights changed from the defaults, e.g. crit_out_per_h=0.5 "
+                                        "(ens_per_mwh, travel_per_km, idle_per_crew_h, violation, crit_restored, crit_out_per_h)"),
     curriculum: bool = typer.Option(False, help="start with one family and fewer crews, then widen"),
     eval_every: int = typer.Option(10, min=0, help="evaluate on validation seeds every N updates (0: never)"),
     eval_scenarios: int = typer.Option(8, min=1, help="validation scenarios per evaluation"),
@@ -478,7 +480,7 @@ def train(
                          eval_scenarios=eval_scenarios, horizon_h=horizon_h, expert=expert, dagger=dagger, lr=lr,
                          bc_aggregate=bc_aggregate,
                          entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0,
-                         value_coef=value_coef, encoder=encoder, memory=memory, critic=critic,
+                         value_coef=value_coef, reward=reward, encoder=encoder, memory=memory, critic=critic,
                          rollout_envs=rollout_envs, torch_threads=torch_threads, device=device,
                          backend=backend, address=address)
     except (ValueError, FileExistsError, FileNotFoundError, CheckpointError, BackendUnavailable) as exc:

@@ -14,7 +14,13 @@ __all__ = ["RewardWeights", "EnvConfig", "MIXED_FAMILIES"]
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of the team reward ``r = -a ENS - b travel - c idle - e viol + k crit_restored``.
+    """Weights of the team reward ``r = -a ENS - b travel - c idle - e viol + k crit_restored - q crit_out``.
+
+    The first five terms are the paper's (eq. 6). ``q`` is an optional shaping term (0 by default,
+    which is the paper's reward): a penalty per critical load per hour it is out. The paper's ``k``
+    pays once per restoration, so it rewards restoring a critical load at all but, under hourly
+    discounting, hardly rewards restoring it sooner; ``q`` charges every hour of a critical outage,
+    which is what critical-load restoration time measures.
 
     Attributes:
         ens_per_mwh: ``a``, per MWh of energy not supplied.
@@ -22,6 +28,7 @@ class RewardWeights:
         idle_per_crew_h: ``c``, per crew-hour idle on shift.
         violation: ``e``, per masked action taken (only with ``illegal_action="hold"``).
         crit_restored: ``k``, per critical load restored.
+        crit_out_per_h: ``q``, per critical load per hour without supply (critical-load hours).
     """
 
     ens_per_mwh: float = 1.0
@@ -29,6 +36,7 @@ class RewardWeights:
     idle_per_crew_h: float = 0.01
     violation: float = 10.0
     crit_restored: float = 1.0
+    crit_out_per_h: float = 0.0
 
     def validate(self) -> "RewardWeights":
         """Every weight must be a finite number >= 0."""
@@ -41,7 +49,7 @@ class RewardWeights:
     def reward(self, acc) -> float:
         return float(-self.ens_per_mwh * acc.ens_mwh - self.travel_per_km * acc.travel_km
                      - self.idle_per_crew_h * acc.idle_h - self.violation * acc.violations
-                     + self.crit_restored * acc.crit_restored)
+                     + self.crit_restored * acc.crit_restored - self.crit_out_per_h * acc.crit_out_h)
 
 
 @dataclass(frozen=True)

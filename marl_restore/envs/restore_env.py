@@ -16,7 +16,7 @@ Action
     per feeder (``env.layout``). A masked action raises ``ValueError`` unless the config says
     ``illegal_action="hold"`` (then it is HOLD plus a violation).
 Reward
-    The team reward ``-a ENS - b travel - c idle - e viol + k crit_restored`` (weights in
+    The team reward ``-a ENS - b travel - c idle - e viol + k crit_restored - q crit_out`` (weights in
     ``EnvConfig.reward``), accrued while the simulator advances and given to every crew; the AEC
     cumulative reward of a crew is what accrued since its last decision.
 Infos

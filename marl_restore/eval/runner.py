@@ -96,15 +96,18 @@ def _run_chunk(cfg: EvalConfig, env_cfg: EnvConfig, tasks: list) -> list[dict]:
 def _chunks(tasks: list, workers: int, batch_envs: int, batched: set[str]) -> list[list]:
     """Tasks in chunks of one method each: serially one task per chunk (rows stream as each ends), in
     parallel a few chunks per worker (balances load while keeping per-submit overhead small). A
-    method in ``batched`` (a :class:`~marl_restore.policies.BatchPolicy`) gets at least four times
+    method in ``batched`` (a :class:`~marl_restore.policies.BatchPolicy`) gets up to four times
     ``batch_envs`` tasks per chunk: they run ``batch_envs`` at a time in lockstep, and a finished
-    episode's place is taken by the next of its chunk, so the batch stays full until the chunk's end."""
+    episode's place is taken by the next of its chunk, so the batch stays full until the chunk's end.
+    It gets no more than its share of the workers (``ceil(n / workers)``), so that a method with few
+    episodes still runs on every worker."""
     out = []
     for m in dict.fromkeys(t[0] for t in tasks):
         mine = [t for t in tasks if t[0] == m]
         size = 1 if workers <= 1 else max(1, min(25, math.ceil(len(tasks) / (4 * workers))))
         if m in batched and batch_envs > 1:
-            size = max(size, 4 * batch_envs)
+            share = math.ceil(len(mine) / workers) if workers > 1 else len(mine)
+            size = max(size, min(4 * batch_envs, share))
         out += [mine[i:i + size] for i in range(0, len(mine), size)]
     return out
 

@@ -45,10 +45,11 @@ class Accrual:
     idle_h: float = 0.0
     violations: int = 0
     crit_restored: int = 0
+    crit_out_h: float = 0.0  # critical load-hours without supply (count of critical loads out x hours)
     dt_h: float = 0.0
 
     def add(self, other: "Accrual") -> None:
-        for k in ("ens_mwh", "travel_km", "idle_h", "violations", "crit_restored", "dt_h"):
+        for k in ("ens_mwh", "travel_km", "idle_h", "violations", "crit_restored", "crit_out_h", "dt_h"):
             setattr(self, k, getattr(self, k) + getattr(other, k))
 
 
@@ -60,6 +61,7 @@ class EpisodeMetrics:
     ens_mwh: float = 0.0
     travel_km: float = 0.0
     idle_h: float = 0.0
+    crit_out_h: float = 0.0
     decisions: int = 0
     events: int = 0
     violations: int = 0
@@ -86,6 +88,10 @@ class EpisodeMetrics:
         self.crit_restored_at = np.full(len(self._crit), np.nan)
         self._new_restored = 0
         self.t_end_h = 0.0
+
+    def critical_out(self, load_served: np.ndarray) -> int:
+        """Number of critical loads without supply under the mask ``load_served`` (one flag per load)."""
+        return int(len(self._crit) - np.count_nonzero(np.asarray(load_served, bool)[self._crit]))
 
     def load_integral(self, t0: float, t1: float) -> float:
         return hourly_integral(self._mult, self._cum, t0, t1)

@@ -453,10 +453,13 @@ class Simulator:
         unserved_kw = self.net.total_kw - self.net.served_kw
         ens = unserved_kw * self.metrics.load_integral(t0, t1) / 1000.0
         idle = float(np.sum((self.status == IDLE) & self.on_shift)) * (t1 - t0)
+        crit_out = self.metrics.critical_out(self.net.state()[1]) * (t1 - t0)
         self.metrics.ens_mwh += ens
         self.metrics.idle_h += idle
+        self.metrics.crit_out_h += crit_out
         self._accrual.ens_mwh += ens
         self._accrual.idle_h += idle
+        self._accrual.crit_out_h += crit_out
         self._accrual.dt_h += t1 - t0
 
     def _compute_due(self, material: bool, tickets: bool) -> None:

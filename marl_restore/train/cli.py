@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from dataclasses import fields as dc_fields, replace
+
+from ..envs.config import RewardWeights
 from ..sim.config import MAX_CREWS
 from .config import TrainConfig
 from .mappo import train
 
-__all__ = ["parse_crews", "parse_feeders", "format_crews", "train_cli"]
+__all__ = ["parse_crews", "parse_feeders", "parse_reward", "format_crews", "train_cli"]
 
 
 def parse_crews(text: str) -> tuple[int, ...]:
@@ -46,17 +49,41 @@ def parse_feeders(text: str) -> tuple[str, ...]:
     return feeders
 
 
+def parse_reward(text: str) -> RewardWeights:
+    """``"crit_out_per_h=0.5,travel_per_km=0.02"`` -> :class:`RewardWeights` with those weights changed
+    (the others keep their defaults); ``""`` -> the defaults."""
+    names = [f.name for f in dc_fields(RewardWeights)]
+    changes: dict[str, float] = {}
+    for part in (p.strip() for p in str(text).split(",")):
+        if not part:
+            continue
+        key, sep, value = (x.strip() for x in part.partition("="))
+        if not sep or key not in names:
+            raise ValueError(f"--reward {text!r}: {part!r} is not NAME=VALUE with NAME one of {', '.join(names)}")
+        try:
+            changes[key] = float(value)
+        except ValueError:
+            raise ValueError(f"--reward {text!r}: {key}={value!r} is not a number") from None
+    w = replace(RewardWeights(), **changes)
+    try:
+        return w.validate()
+    except ValueError as exc:
+        raise ValueError(f"--reward {text!r}: {exc}") from None
+
+
 def train_cli(out: str | Path = "runs/mappo", feeder: str | None = None, crews: str | None = None,
               resume: bool = False, progress: bool = True, command: str | None = None, init_from: str | None = None,
               **fields) -> Path:
     """Build a :class:`TrainConfig` from command-line values and train; returns the best checkpoint.
 
-    ``feeder`` and ``crews`` are the command-line strings (``"ieee13,ieee123"``, ``"3-9"``); None
-    keeps the :class:`TrainConfig` default. ``fields`` are further :class:`TrainConfig` fields.
+    ``feeder``, ``crews`` and a string ``reward`` are the command-line strings (``"ieee13,ieee123"``,
+    ``"3-9"``, ``"crit_out_per_h=0.5"``); None keeps the :class:`TrainConfig` default. ``fields`` are further :class:`TrainConfig` fields.
     """
     if feeder is not None:
         fields["feeders"] = parse_feeders(feeder)
     if crews is not None:
         fields["crews"] = parse_crews(crews)
+    if isinstance(fields.get("reward"), str):
+        fields["reward"] = parse_reward(fields["reward"])
     cfg = TrainConfig(**fields).validate()
     return train(cfg, out, resume=resume, progress=progress, command=command, init_from=init_from)

@@ -79,7 +79,7 @@ def test_infos_deterministic_time():
 
 
 def test_reward_is_team_reward_of_accruals():
-    w = RewardWeights(ens_per_mwh=2.0, travel_per_km=0.5, idle_per_crew_h=0.1, crit_restored=3.0)
+    w = RewardWeights(ens_per_mwh=2.0, travel_per_km=0.5, idle_per_crew_h=0.1, crit_restored=3.0, crit_out_per_h=0.7)
     e = env("ieee13", 3, "combined", reward=w)
     e.reset(seed=2)
     total = 0.0
@@ -94,7 +94,8 @@ def test_reward_is_team_reward_of_accruals():
         total += e.unwrapped.rewards["crew_0"]
     m = e.unwrapped.sim.metrics
     n_crit_restored = int(np.sum(~np.isnan(m.crit_restored_at)))
-    expected = -2.0 * m.ens_mwh - 0.5 * m.travel_km - 0.1 * m.idle_h + 3.0 * n_crit_restored
+    assert m.crit_out_h > 0  # the storm leaves critical loads out: the shaping term is exercised
+    expected = -2.0 * m.ens_mwh - 0.5 * m.travel_km - 0.1 * m.idle_h + 3.0 * n_crit_restored - 0.7 * m.crit_out_h
     assert total == pytest.approx(expected, rel=1e-9, abs=1e-9)
 
 

@@ -160,3 +160,19 @@ def test_learned_policy_in_lockstep_gives_the_serial_frame(tmp_path):
     assert (serial["runtime_ms_per_decision"] > 0).all()
     with pytest.raises(ValueError, match="batch_envs"):
         replace(cfg, batch_envs=0).validate()
+
+
+def test_chunks_give_a_batched_method_every_worker():
+    from marl_restore.eval.runner import _chunks
+
+    def sizes(n, workers, batch_envs=8, batched=("mappo",)):
+        tasks = [("mappo", s) for s in range(n)] + [("greedy-value", s) for s in range(n)]
+        chunks = _chunks(tasks, workers, batch_envs, set(batched))
+        assert sorted(t for c in chunks for t in c) == sorted(tasks)  # every task once
+        assert all(len({t[0] for t in c}) == 1 for c in chunks)      # one method per chunk
+        return [len(c) for c in chunks if c[0][0] == "mappo"]
+
+    assert sizes(10, 2) == [5, 5]              # few storms: one chunk per worker, not one for all
+    assert sizes(300, 2) == [32] * 9 + [12]    # many: 4 x batch_envs per chunk keeps the batch full
+    assert sizes(10, 1) == [10]                # serial: one lockstep batch
+    assert sizes(10, 2, batched=()) == [3, 3, 3, 1]  # unbatched: ceil(20 / 8) per chunk

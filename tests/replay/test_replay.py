@@ -48,6 +48,21 @@ def test_recorded_episode_loads_and_rebuilds_metrics(recorded):
     assert rebuilt["replans"] == metrics["replans"] and rebuilt["repairs"] == metrics["repairs"]
 
 
+def test_critical_load_hours_match_the_state_log(tmp_path):
+    # the simulator's critical load-hours (the reward's crit_out term) against the recorded states: the
+    # number of critical loads not served in each state record times the time to the next record
+    e = make_env("ieee13", 3, "combined")
+    metrics, path = record_episode(e, make_policy("greedy-value"), tmp_path, "greedy-value",
+                                   options={"scenario_seed": 0, "family": "combined"})
+    rep = load_replay(path)
+    st = rep.events[rep.events["event"] == "state"].reset_index(drop=True)
+    times = list(st["t_h"]) + [float(rep.summary["hours"])]
+    by_log = sum(sum(not s for s in st["critical_served"].iloc[i]) * (times[i + 1] - times[i]) for i in range(len(st)))
+    live = e.unwrapped.sim.metrics.crit_out_h
+    assert live > 1.0
+    assert live == pytest.approx(by_log, abs=len(st) * 1e-6 * len(st["critical_served"].iloc[0]))
+
+
 def test_decision_records_hold_the_details(recorded):
     _, path = recorded
     rep = load_replay(path)

@@ -68,8 +68,17 @@ def test_episode_critical_times_with_a_load_out_at_the_end(tiny):
     m.observe_state(10.0, np.array([True, False, False]))  # the episode ends with LD3 still out: 8 h
     assert m.t_end_h == 10.0
     assert sorted(m.critical_times_h().tolist()) == [3.0, 8.0]
+
     assert m.crit_t95_min == pytest.approx((3.0 + 0.95 * 5.0) * 60.0)   # 465 min
     assert m.summary()["crit_t95_min"] == m.crit_t95_min and m.summary()["hours"] == 10.0
+
+
+def test_critical_out_counts_critical_loads_only(tiny):
+    m = EpisodeMetrics(tiny, handbuilt_scenario(tiny, {}), n_crews=1)
+    assert m.critical_out(np.array([True, True, True])) == 0
+    assert m.critical_out(np.array([False, True, True])) == 0  # LD1 is not critical
+    assert m.critical_out(np.array([False, False, True])) == 1
+    assert m.critical_out(np.array([True, False, False])) == 2
 
 
 def test_never_out_critical_loads_do_not_count(tiny):

@@ -3,7 +3,7 @@ import json
 import pytest
 
 from marl_restore.envs.config import RewardWeights
-from marl_restore.train.cli import parse_crews, parse_feeders
+from marl_restore.train.cli import parse_crews, parse_feeders, parse_reward
 from marl_restore.train.config import TrainConfig
 
 
@@ -61,6 +61,18 @@ def test_cli_parsers():
             parse_crews(bad)
     with pytest.raises(ValueError, match="--feeder"):
         parse_feeders(" , ")
+
+
+def test_reward_parser():
+    assert parse_reward("") == RewardWeights()
+    w = parse_reward("crit_out_per_h=0.5, travel_per_km=0.02")
+    assert (w.crit_out_per_h, w.travel_per_km, w.ens_per_mwh) == (0.5, 0.02, 1.0)
+    for bad, what in (("crit_out=1", "'crit_out=1' is not NAME=VALUE"), ("ens_per_mwh", "is not NAME=VALUE"),
+                      ("ens_per_mwh=x", "ens_per_mwh='x' is not a number"),
+                      ("crit_out_per_h=-1", "RewardWeights.crit_out_per_h")):
+        with pytest.raises(ValueError, match="--reward") as exc:
+            parse_reward(bad)
+        assert what in str(exc.value) and "\n" not in str(exc.value)
 
 
 def test_rollout_envs_and_device_are_checked():
