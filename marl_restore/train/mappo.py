@@ -150,11 +150,9 @@ def ppo_update(net, optimizer, batch: RolloutBatch, cfg: TrainConfig, vnorm: Run
 
 
 def evaluate_policy(pool: RolloutPool, net, cfg: TrainConfig) -> dict:
-    """Greedy episodes on the validation seeds: mean team reward and mean ENS."""
+    """Greedy episodes on the validation seeds: mean team reward, mean ENS and mean critical t95."""
     res = pool.run(net, eval_tasks(cfg), cfg)
-    return {"reward": float(np.mean([r["metrics"]["reward"] for r in res])),
-            "ens_mwh": float(np.mean([r["metrics"]["ens_mwh"] for r in res])),
-            "episodes": res}
+    return {**_episode_means(res), "episodes": res}
 
 
 def _memory_mb() -> tuple[float, float]:
@@ -301,6 +299,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         ev = evaluate_policy(pool, net, cfg)
         writer.add_scalar("eval/reward", ev["reward"], step)
         writer.add_scalar("eval/ens_mwh", ev["ens_mwh"], step)
+        writer.add_scalar("eval/crit_t95_min", ev["crit_t95_min"], step)
         return ev
 
     try:

@@ -49,7 +49,8 @@ def test_run_directory_and_resume(toy_feeder, tmp_path):
     tags = _scalars(run)
     for t in ("losses/policy", "losses/value", "losses/entropy", "losses/approx_kl", "losses/clip_frac",
               "losses/explained_variance", "charts/episode_ens_mwh", "charts/crit_t95_min", "charts/travel_km",
-              "charts/decisions_per_s", "charts/rss_mb", "charts/peak_rss_mb", "eval/reward", "eval/ens_mwh"):
+              "charts/decisions_per_s", "charts/rss_mb", "charts/peak_rss_mb", "eval/reward", "eval/ens_mwh",
+              "eval/crit_t95_min"):
         assert t in tags, t
     assert load_checkpoint(run / "last.pt")["update"] == 1
 
