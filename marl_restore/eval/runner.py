@@ -106,8 +106,7 @@ def _chunks(tasks: list, workers: int, batch_envs: int, batched: set[str]) -> li
         mine = [t for t in tasks if t[0] == m]
         size = 1 if workers <= 1 else max(1, min(25, math.ceil(len(tasks) / (4 * workers))))
         if m in batched and batch_envs > 1:
-            share = math.ceil(len(mine) / workers) if workers > 1 else len(mine)
-            size = max(size, min(4 * batch_envs, share))
+            size = max(size, min(4 * batch_envs, math.ceil(len(mine) / max(workers, 1))))
         out += [mine[i:i + size] for i in range(0, len(mine), size)]
     return out
 

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from dataclasses import fields as dc_fields, replace
+from pathlib import Path
 
 from ..envs.config import RewardWeights
 from ..sim.config import MAX_CREWS
@@ -72,18 +71,19 @@ def parse_reward(text: str) -> RewardWeights:
 
 
 def train_cli(out: str | Path = "runs/mappo", feeder: str | None = None, crews: str | None = None,
-              resume: bool = False, progress: bool = True, command: str | None = None, init_from: str | None = None,
-              **fields) -> Path:
+              reward: str | None = None, resume: bool = False, progress: bool = True, command: str | None = None,
+              init_from: str | None = None, **fields) -> Path:
     """Build a :class:`TrainConfig` from command-line values and train; returns the best checkpoint.
 
-    ``feeder``, ``crews`` and a string ``reward`` are the command-line strings (``"ieee13,ieee123"``,
-    ``"3-9"``, ``"crit_out_per_h=0.5"``); None keeps the :class:`TrainConfig` default. ``fields`` are further :class:`TrainConfig` fields.
+    ``feeder``, ``crews`` and ``reward`` are the command-line strings (``"ieee13,ieee123"``, ``"3-9"``,
+    ``"crit_out_per_h=0.5"``); None keeps the :class:`TrainConfig` default. ``fields`` are further
+    :class:`TrainConfig` fields.
     """
     if feeder is not None:
         fields["feeders"] = parse_feeders(feeder)
     if crews is not None:
         fields["crews"] = parse_crews(crews)
-    if isinstance(fields.get("reward"), str):
-        fields["reward"] = parse_reward(fields["reward"])
+    if reward is not None:
+        fields["reward"] = parse_reward(reward)
     cfg = TrainConfig(**fields).validate()
     return train(cfg, out, resume=resume, progress=progress, command=command, init_from=init_from)
