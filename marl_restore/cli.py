@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -585,6 +586,77 @@ def eval_cmd(
     console.print(f"wall time {wall:.1f} s; results in {paths['results'].parent}")
     if html:
         _write_viewers(record_dir, since=started - 1.0)
+
+
+@app.command("select")
+def select_cmd(
+    paths: list[Path] = typer.Argument(..., help="training run folders (their candidates/*.pt) and checkpoint files"),
+    feeder: str = typer.Option("ieee13", help="built-in feeder name, a feeder folder or an OpenDSS .dss file"),
+    crews: int = typer.Option(6, min=1, help="number of crews K"),
+    family: str = typer.Option("mixed", help="mixed | hurricane | flood | combined | shifted"),
+    scenarios: int = typer.Option(100, min=1, help="number of scenarios (first seeds of the split)"),
+    split: str = typer.Option("validation", help="validation | train (never test: it is for reporting the choice)"),
+    by: str = typer.Option("total-ens", help="total-ens | median-ens | median-t95 (ties broken by total ENS)"),
+    workers: int = typer.Option(2, min=1, help="parallel worker processes"),
+    horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
+    torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads per worker"),
+    copy_to: Optional[Path] = typer.Option(None, help="copy the chosen checkpoint to this file"),
+    out: Optional[Path] = typer.Option(None, help="folder for ranking.csv, ranking.md and results.csv (the per-episode rows)"),
+) -> None:
+    """Rank checkpoints on the same storms, more of them than training's validation: every
+    candidate a run kept (``RUN/candidates/``) or any checkpoint files, with paired tests against
+    the leader."""
+    from .eval import EvalConfig
+    from .eval.report import format_frame
+    from .eval.select import RANK_BY, candidate_files, rank_checkpoints
+    from .eval.stats import fmt_num
+    from .models.checkpoint import CheckpointError
+
+    if by not in RANK_BY:
+        fail(f"--by {by!r}: choose one of {', '.join(RANK_BY)}")
+    if split == "test":
+        fail("--split test: choose on the validation (or train) storms; the test storms are for reporting the "
+             "chosen checkpoint (marl-restore eval --checkpoint)")
+    try:
+        files = candidate_files(paths)
+    except FileNotFoundError as exc:
+        fail(str(exc))
+    if copy_to is not None:
+        _writable_file(copy_to, "--copy-to")
+    if out is not None:
+        _writable_dir(out, "--out")
+    _feeder(feeder)
+    cfg = EvalConfig(feeder=feeder, n_crews=crews, family=family, n_scenarios=scenarios, split=split,
+                     workers=workers, horizon_h=horizon_h, torch_threads=torch_threads)
+    try:
+        cfg.validate()
+        results, ranking = rank_checkpoints(files, cfg, by=by)
+    except (CheckpointError, ValueError) as exc:
+        fail(str(exc))
+    show = ranking.assign(
+        update=ranking["update"].astype(str), n=ranking["n"].astype(str),
+        total_ens_mwh=[fmt_num(v) for v in ranking["total_ens_mwh"]],
+        median_ens_mwh=[fmt_num(v) for v in ranking["median_ens_mwh"]],
+        median_crit_t95_min=[fmt_num(v) for v in ranking["median_crit_t95_min"]],
+        p_ens=["-" if math.isnan(v) else f"{v:.2g}" for v in ranking["p_ens"]],
+        leader_better=["-" if math.isnan(v) else f"{100 * v:.0f}%" for v in ranking["leader_better"]],
+        leader_worse=["-" if math.isnan(v) else f"{100 * v:.0f}%" for v in ranking["leader_worse"]],
+    ).drop(columns=["path"]).set_index("candidate")
+    table, md = format_frame(show, title=f"{len(files)} checkpoints on {feeder} K={crews} {family}, {scenarios} "
+                                         f"{split} storms, ranked by {by}")
+    console.print(table)
+    best = Path(ranking["path"].iloc[0])
+    console.print(f"chosen: {best}")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        ranking.to_csv(out / "ranking.csv", index=False)
+        results.to_csv(out / "results.csv", index=False)
+        (out / "ranking.md").write_text(md + "\n", encoding="utf-8")
+        console.print(f"ranking and per-episode rows in {out}")
+    if copy_to is not None:
+        copy_to.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(best, copy_to)
+        console.print(f"copied to {copy_to}")
 
 
 def _write_viewers(record_dir: Path, since: float) -> None:

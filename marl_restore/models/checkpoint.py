@@ -21,10 +21,12 @@ from .._atomic import atomic_open
 from ..envs.observation import FEATURES
 from .policy_net import CRITICS, ENCODERS, MEMORIES, RestorationPolicyNet
 
-__all__ = ["SCHEMA_VERSION", "CheckpointError", "save_checkpoint", "load_checkpoint", "load_model",
+__all__ = ["CANDIDATES", "SCHEMA_VERSION", "CheckpointError", "save_checkpoint", "load_checkpoint", "load_model",
            "model_from_checkpoint", "feature_layout"]
 
 SCHEMA_VERSION = 2
+#: a training run folder's subfolder of validated weights, one ``update_NNNN.pt`` per validation
+CANDIDATES = "candidates"
 REQUIRED_KEYS = ("schema_version", "library_version", "model_config", "train_config", "feeders", "update",
                  "best_metric", "state_dict", "optimizer", "extra", "features")
 

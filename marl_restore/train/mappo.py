@@ -30,7 +30,7 @@ from torch.utils.tensorboard import SummaryWriter
 from .. import __version__
 from .._atomic import atomic_open
 from ..models.policy_net import RestorationPolicyNet
-from ..models.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+from ..models.checkpoint import CANDIDATES, load_checkpoint, model_from_checkpoint, save_checkpoint
 from .batch import RolloutBatch, evaluate_chunks
 from .batch import build_batch as _build_batch
 from .config import TrainConfig
@@ -227,7 +227,9 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
     e.g. to fine-tune a policy trained on one feeder on another.
 
     The run directory gets ``config.json``, ``command.txt``, ``tb/`` (TensorBoard), ``last.pt``
-    (every update) and ``best.pt`` (best ``eval/reward``; the latest when ``eval_every`` is 0).
+    (every update), ``best.pt`` (best ``eval/reward``; the latest when ``eval_every`` is 0) and
+    ``candidates/update_NNNN.pt``: the weights at every validation (no optimizer state). The
+    in-training validation is a few storms; ``marl-restore select`` re-ranks the candidates on more.
 
     Raises:
         FileExistsError: ``out_dir`` exists and is not empty, and ``resume`` is False.
@@ -295,11 +297,13 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
                 "torch_rng": torch.get_rng_state()}
 
     def validate(step: int) -> dict:
-        """Greedy episodes on the validation seeds, logged at ``step``."""
+        """Greedy episodes on the validation seeds, logged at ``step``; the weights are kept as a candidate."""
         ev = evaluate_policy(pool, net, cfg)
         writer.add_scalar("eval/reward", ev["reward"], step)
         writer.add_scalar("eval/ens_mwh", ev["ens_mwh"], step)
         writer.add_scalar("eval/crit_t95_min", ev["crit_t95_min"], step)
+        # weights only (no optimizer state): for re-ranking on more storms (``marl-restore select``)
+        save_checkpoint(out / CANDIDATES / f"update_{step:04d}.pt", net, None, cfg, step, ev["reward"], extra())
         return ev
 
     try:

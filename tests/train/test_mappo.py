@@ -53,6 +53,11 @@ def test_run_directory_and_resume(toy_feeder, tmp_path):
               "eval/crit_t95_min"):
         assert t in tags, t
     assert load_checkpoint(run / "last.pt")["update"] == 1
+    # every validation's weights are kept as a candidate (no optimizer state), the best one among them
+    cand = load_checkpoint(run / "candidates" / "update_0001.pt")
+    assert cand["update"] == 1 and cand["optimizer"] is None
+    assert cand["best_metric"] == load_checkpoint(best)["best_metric"] == pytest.approx(_scalars(run)["eval/reward"][0][1])
+    assert all(torch.equal(cand["state_dict"][k], v) for k, v in load_checkpoint(best)["state_dict"].items())
 
     with pytest.raises(FileExistsError, match="resume"):
         train(_tiny(toy_feeder), run, progress=False)
@@ -63,6 +68,7 @@ def test_run_directory_and_resume(toy_feeder, tmp_path):
     assert load_checkpoint(run / "last.pt")["update"] == 2
     assert (run / "command.txt").read_text().splitlines() == ["marl-restore train --updates 1", "again"]
     assert [s for s, _ in _scalars(run)["losses/policy"]] == [1, 2]
+    assert sorted(p.name for p in (run / "candidates").iterdir()) == ["update_0001.pt", "update_0002.pt"]
 
 
 def test_resumed_run_is_bit_identical_to_an_uninterrupted_one(toy_feeder, tmp_path):
