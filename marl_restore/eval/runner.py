@@ -211,7 +211,7 @@ class PartialResults:
 
 
 def evaluate(cfg: EvalConfig, progress: bool = True, partial: str | Path | None = None,
-             resume: bool = False) -> pd.DataFrame:
+             resume: bool = False, title: str | None = None) -> pd.DataFrame:
     """Run every method of ``cfg`` on every scenario of :func:`scenario_list`; one row per pair.
 
     Columns: :data:`KEY_COLUMNS` then :data:`METRIC_COLUMNS`. Rows are sorted by method (in
@@ -221,6 +221,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True, partial: str | Path | None 
         partial: stream finished rows to this JSON-lines file (removed when the run completes).
         resume: with ``partial``, skip the (method, scenario) pairs an interrupted run of the
             same configuration finished.
+        title: the progress bar's label (default: feeder, K and family).
     """
     cfg.validate()
     load_feeder(cfg.feeder)  # a malformed feeder fails here, whole, not inside a worker
@@ -243,7 +244,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True, partial: str | Path | None 
             chunks = _chunks(tasks, slots, cfg.batch_envs, batched)
             if bar is not None:
                 bar.start()
-                tid = bar.add_task(f"{cfg.feeder} K={cfg.n_crews} {cfg.family}", total=len(scenarios) * len(cfg.methods),
+                tid = bar.add_task(title or f"{cfg.feeder} K={cfg.n_crews} {cfg.family}", total=len(scenarios) * len(cfg.methods),
                                    completed=len(rows))
 
             def played(chunk_rows: list, n: int) -> None:

@@ -25,7 +25,8 @@ from .stats import paired_comparison
 __all__ = ["RANK_BY", "candidate_files", "rank_checkpoints"]
 
 #: ranking criteria: name -> (column of the ranking table, lower is better)
-RANK_BY = {"total-ens": "total_ens_mwh", "median-ens": "median_ens_mwh", "median-t95": "median_crit_t95_min"}
+RANK_BY = {"total-ens": "total_ens_mwh", "median-ens": "median_ens_mwh", "median-t95": "median_crit_t95_min",
+           "crit-out": "total_crit_out_h"}
 
 
 def candidate_files(paths: Iterable[str | Path]) -> list[Path]:
@@ -69,7 +70,8 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
     Returns:
         ``(results, ranking)``: the per-episode rows (``method`` = the candidate's label) and one
         row per candidate, best first: ``candidate``, ``path``, ``update`` (from the checkpoint),
-        ``n``, ``total_ens_mwh``, ``median_ens_mwh``, ``median_crit_t95_min``, then against the
+        ``n``, ``total_ens_mwh``, ``median_ens_mwh``, ``median_crit_t95_min``, ``total_crit_out_h``
+        (critical load-hours without supply), then against the
         leader (empty on its own row) the two-sided paired Wilcoxon ``p_ens``, ``leader_better``
         and ``leader_worse`` (shares of storms with the leader's ENS lower / higher).
 
@@ -87,9 +89,9 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
         labels = [str(f) for f in files]
     updates = [int(load_checkpoint(f)["update"]) for f in files]  # every file fails here, before any episode
     frames = []
-    for f, label in zip(files, labels):
+    for i, (f, label) in enumerate(zip(files, labels), 1):
         c = replace(cfg, methods=("mappo",), policy_options={"mappo": {"checkpoint": str(f.resolve())}})
-        df = evaluate(c, progress=progress)
+        df = evaluate(c, progress=progress, title=f"{i}/{len(files)} {label}")
         frames.append(df.assign(method=label))
     results = pd.concat(frames, ignore_index=True)
     g = results.groupby("method", sort=False)
@@ -99,6 +101,7 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
         "total_ens_mwh": [float(g.get_group(x)["ens_mwh"].sum()) for x in labels],
         "median_ens_mwh": [float(g.get_group(x)["ens_mwh"].median()) for x in labels],
         "median_crit_t95_min": [float(g.get_group(x)["crit_t95_min"].median()) for x in labels],
+        "total_crit_out_h": [float(g.get_group(x)["crit_out_h"].sum()) for x in labels],
     })
     ranking = ranking.sort_values([RANK_BY[by], "total_ens_mwh"], kind="stable").reset_index(drop=True)
     leader = ranking["candidate"].iloc[0]

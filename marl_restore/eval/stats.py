@@ -24,7 +24,7 @@ __all__ = ["SUMMARY_METRICS", "GAP_METRIC", "summary_table", "formatted_summary"
 #: the column :func:`marl_restore.eval.evaluate` adds when ``hindsight`` runs: ENS minus the scenario's bound
 GAP_METRIC = ("gap_to_bound_mwh", "Gap to bound (MWh)")
 SUMMARY_METRICS: tuple[tuple[str, str], ...] = ((METRIC["ens_mwh"].name, METRIC["ens_mwh"].header), GAP_METRIC) + tuple(
-    (m, METRIC[m].header) for m in ("crit_t95_min", "travel_km", "runtime_ms_per_replan", "replans", "violations"))
+    (m, METRIC[m].header) for m in ("crit_t95_min", "crit_out_h", "travel_km", "runtime_ms_per_replan", "replans", "violations"))
 
 #: columns that identify one scenario (rows of different methods pair on these)
 SCENARIO_KEYS = ("feeder", "n_crews", "family", "seed")

@@ -46,6 +46,7 @@ class Metric(NamedTuple):
 METRICS: tuple[Metric, ...] = (
     Metric("ens_mwh", "ENS", "MWh", "{:.2f}"),
     Metric("crit_t95_min", "Crit. t95", "min", "{:.0f}"),
+    Metric("crit_out_h", "Crit. out", "load-h", "{:.1f}"),
     Metric("travel_km", "Travel", "km", "{:.1f}"),
     Metric("idle_h", "Idle", "crew-h", "{:.1f}"),
     Metric("decisions", "Decisions", "", "{}"),

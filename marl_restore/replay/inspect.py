@@ -43,7 +43,7 @@ class Replay:
         return st[["t_h", "served_kw"]].reset_index(drop=True)
 
     def rebuild_metrics(self) -> dict:
-        """ENS, critical t95, travel and counts recomputed from the log alone."""
+        """ENS, critical t95 and load-hours out, travel and counts recomputed from the log alone."""
         st = self.events[self.events["event"] == "state"].reset_index(drop=True)
         mult = np.asarray(self.header["load_multiplier"], float)
         cum = np.r_[0.0, np.cumsum(mult)]
@@ -69,10 +69,12 @@ class Replay:
             t_back = float(st["t_h"].iloc[out[0] + back[0]]) if len(back) else t_end
             durations.append(t_back - t_out)
         t95 = critical_t95_min(durations)
+        # critical load-hours out: the critical loads not served in each state record x the time to the next
+        crit_out = float(sum((~crit[i]).sum() * (times[i + 1] - times[i]) for i in range(len(st))))
         travel = float(st["travel_km"].iloc[-1]) if len(st) else 0.0
         n_dec = len(self.decisions)
         replans = int(self.decisions["t_h"].nunique()) if n_dec else 0
-        return {"ens_mwh": ens, "crit_t95_min": t95, "travel_km": travel, "decisions": n_dec, "replans": replans,
+        return {"ens_mwh": ens, "crit_t95_min": t95, "crit_out_h": crit_out, "travel_km": travel, "decisions": n_dec, "replans": replans,
                 "repairs": int((self.events["event"] == "repair_end").sum())}
 
     # ------------------------------------------------------------------ views

@@ -127,6 +127,7 @@ class EpisodeMetrics:
         return {
             "ens_mwh": float(self.ens_mwh),
             "crit_t95_min": self.crit_t95_min,
+            "crit_out_h": float(self.crit_out_h),
             "travel_km": float(self.travel_km),
             "idle_h": float(self.idle_h),
             "decisions": self.decisions,

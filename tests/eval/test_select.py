@@ -65,6 +65,7 @@ def test_ranking_is_paired_on_the_same_storms(run):
         assert row["total_ens_mwh"] == pytest.approx(g["ens_mwh"].sum())
         assert row["median_ens_mwh"] == pytest.approx(g["ens_mwh"].median())
         assert row["median_crit_t95_min"] == pytest.approx(g["crit_t95_min"].median())
+        assert row["total_crit_out_h"] == pytest.approx(g["crit_out_h"].sum())
     assert list(ranking["total_ens_mwh"]) == sorted(ranking["total_ens_mwh"])
     assert list(ranking.set_index("path").loc[[str(f) for f in files], "update"]) == [0, 5, 0]
     # the same weights under two names play the same episodes: a tie, p = 1, no wins either way
@@ -82,9 +83,10 @@ def test_ranking_is_paired_on_the_same_storms(run):
     np.testing.assert_allclose(mine["ens_mwh"].to_numpy(), direct["ens_mwh"].to_numpy())
 
 
-def test_ranking_by_median_t95(run):
-    _, ranking = rank_checkpoints(candidate_files([run / "r1"]), CFG, by="median-t95", progress=False)
-    assert list(ranking["median_crit_t95_min"]) == sorted(ranking["median_crit_t95_min"])
+@pytest.mark.parametrize("by, column", [("median-t95", "median_crit_t95_min"), ("crit-out", "total_crit_out_h")])
+def test_ranking_by_critical_loads(run, by, column):
+    _, ranking = rank_checkpoints(candidate_files([run / "r1"]), CFG, by=by, progress=False)
+    assert list(ranking[column]) == sorted(ranking[column])
 
 
 def test_refusals(run, tmp_path):

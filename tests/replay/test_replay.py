@@ -44,6 +44,8 @@ def test_recorded_episode_loads_and_rebuilds_metrics(recorded):
     tol = n_states * 1e-6 * sum(ld.kw for ld in load_feeder("ieee123").loads) / 1000.0
     assert rebuilt["ens_mwh"] == pytest.approx(metrics["ens_mwh"], abs=tol)
     assert rebuilt["crit_t95_min"] == pytest.approx(metrics["crit_t95_min"], abs=60 * 1e-6)
+    assert metrics["crit_out_h"] > 1.0
+    assert rebuilt["crit_out_h"] == pytest.approx(metrics["crit_out_h"], abs=n_states * 1e-6 * len(rep.header["critical_loads"]))
     assert rebuilt["travel_km"] == pytest.approx(metrics["travel_km"], rel=1e-9)
     assert rebuilt["replans"] == metrics["replans"] and rebuilt["repairs"] == metrics["repairs"]
 

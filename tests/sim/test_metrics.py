@@ -98,11 +98,11 @@ def test_load_integral_uses_the_scenario_profile(tiny):
 
 def test_summary_and_replans(tiny):
     m = EpisodeMetrics(tiny, handbuilt_scenario(tiny, {}), n_crews=1)
-    m.ens_mwh, m.travel_km, m.idle_h, m.decisions, m.events = 1.5, 12.0, 3.0, 5, 9
+    m.ens_mwh, m.travel_km, m.idle_h, m.decisions, m.events, m.crit_out_h = 1.5, 12.0, 3.0, 5, 9, 4.25
     m.decision_times.update({0.0, 1.0, 1.0, 2.5})
     m.repairs.extend([(0, 1, 2.0), (0, 2, 3.0)])
     s = m.summary()
-    assert s == {"ens_mwh": 1.5, "crit_t95_min": 0.0, "travel_km": 12.0, "idle_h": 3.0, "decisions": 5, "events": 9,
+    assert s == {"ens_mwh": 1.5, "crit_t95_min": 0.0, "crit_out_h": 4.25, "travel_km": 12.0, "idle_h": 3.0, "decisions": 5, "events": 9,
                  "replans": 3, "violations": 0, "reroutes": 0, "switch_ops": 0, "patrols": 0, "refuses": 0,
                  "joins": 0, "clearings": 0, "repairs": 2, "hours": 0.0}
 
