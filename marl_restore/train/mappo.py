@@ -175,8 +175,8 @@ def _episode_means(results) -> dict:
         vals = vals[np.isfinite(vals)]
         return float(vals.mean()) if vals.size else float("nan")
 
-    return {"ens_mwh": m("ens_mwh"), "crit_t95_min": m("crit_t95_min"), "travel_km": m("travel_km"),
-            "reward": m("reward")}
+    return {"ens_mwh": m("ens_mwh"), "crit_t95_min": m("crit_t95_min"), "crit_out_h": m("crit_out_h"),
+            "travel_km": m("travel_km"), "reward": m("reward")}
 
 
 def _check_resume(saved: TrainConfig, cfg: TrainConfig, out: Path) -> None:
@@ -302,6 +302,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
         writer.add_scalar("eval/reward", ev["reward"], step)
         writer.add_scalar("eval/ens_mwh", ev["ens_mwh"], step)
         writer.add_scalar("eval/crit_t95_min", ev["crit_t95_min"], step)
+        writer.add_scalar("eval/crit_out_h", ev["crit_out_h"], step)
         # weights only (no optimizer state): for re-ranking on more storms (``marl-restore select``)
         save_checkpoint(out / CANDIDATES / f"update_{step:04d}.pt", net, None, cfg, step, ev["reward"], extra())
         return ev
@@ -351,6 +352,7 @@ def train(cfg: TrainConfig, out_dir, resume: bool = False, progress: bool = True
                 writer.add_scalar(f"losses/{k}", st[k], update)
             writer.add_scalar("charts/episode_ens_mwh", ep["ens_mwh"], update)
             writer.add_scalar("charts/crit_t95_min", ep["crit_t95_min"], update)
+            writer.add_scalar("charts/crit_out_h", ep["crit_out_h"], update)
             writer.add_scalar("charts/travel_km", ep["travel_km"], update)
             writer.add_scalar("charts/episode_reward", ep["reward"], update)
             writer.add_scalar("charts/decisions_per_s", n_dec / max(t_collect, 1e-9), update)

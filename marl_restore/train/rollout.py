@@ -228,6 +228,7 @@ class _RolloutActor:
 
 def _result(task: EpisodeTask, actor: _RolloutActor, summary: dict, feeder_name: str) -> dict:
     metrics = {"ens_mwh": float(summary["ens_mwh"]), "crit_t95_min": float(summary["crit_t95_min"]),
+               "crit_out_h": float(summary["crit_out_h"]),
                "travel_km": float(summary["travel_km"]), "decisions": int(summary["decisions"]),
                "reward": actor.team_reward, "feeder": feeder_name, "n_crews": task.n_crews, "family": task.family,
                "seed": task.scenario_seed}

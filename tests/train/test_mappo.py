@@ -13,7 +13,7 @@ from marl_restore.hazards.families import split_seeds
 from marl_restore.sim.config import SimConfig
 from marl_restore.models.checkpoint import load_checkpoint
 from marl_restore.train.config import TrainConfig
-from marl_restore.train.mappo import RunningMeanStd, train
+from marl_restore.train.mappo import RunningMeanStd, _episode_means, train
 
 
 def _tiny(toy_feeder, **kw):
@@ -40,6 +40,14 @@ def test_running_mean_std_matches_numpy():
     assert rms.mean == pytest.approx(x.mean()) and rms.var == pytest.approx(x.var())
 
 
+def test_episode_means_skip_non_finite_values():
+    """The logged episode means: a storm with no critical load out (t95 NaN) drops out of that mean only."""
+    rows = [dict(ens_mwh=1.0, crit_t95_min=30.0, crit_out_h=2.0, travel_km=4.0, reward=-1.0),
+            dict(ens_mwh=3.0, crit_t95_min=float("nan"), crit_out_h=0.0, travel_km=6.0, reward=-3.0)]
+    assert _episode_means([{"metrics": r} for r in rows]) == {"ens_mwh": 2.0, "crit_t95_min": 30.0, "crit_out_h": 1.0,
+                                                              "travel_km": 5.0, "reward": -2.0}
+
+
 def test_run_directory_and_resume(toy_feeder, tmp_path):
     run = tmp_path / "run"
     best = train(_tiny(toy_feeder), run, progress=False, command="marl-restore train --updates 1")
@@ -48,9 +56,9 @@ def test_run_directory_and_resume(toy_feeder, tmp_path):
     assert (run / "command.txt").read_text() == "marl-restore train --updates 1\n"
     tags = _scalars(run)
     for t in ("losses/policy", "losses/value", "losses/entropy", "losses/approx_kl", "losses/clip_frac",
-              "losses/explained_variance", "charts/episode_ens_mwh", "charts/crit_t95_min", "charts/travel_km",
+              "losses/explained_variance", "charts/episode_ens_mwh", "charts/crit_t95_min", "charts/crit_out_h", "charts/travel_km",
               "charts/decisions_per_s", "charts/rss_mb", "charts/peak_rss_mb", "eval/reward", "eval/ens_mwh",
-              "eval/crit_t95_min"):
+              "eval/crit_t95_min", "eval/crit_out_h"):
         assert t in tags, t
     assert load_checkpoint(run / "last.pt")["update"] == 1
     # every validation's weights are kept as a candidate (no optimizer state), the best one among them
