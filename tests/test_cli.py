@@ -115,6 +115,8 @@ def test_cli_defaults_are_the_config_defaults():
                  "scenarios": ev.n_scenarios, "split": ev.split, "workers": ev.workers, "horizon_h": ev.horizon_h,
                  "torch_threads": ev.torch_threads, "batch_envs": ev.batch_envs, "backend": ev.backend,
                  "address": ev.address},
+        "select": {"feeder": ev.feeder, "crews": ev.n_crews, "family": ev.family, "workers": ev.workers,
+                   "horizon_h": ev.horizon_h, "torch_threads": ev.torch_threads},  # scenarios, split: its own
         "train": {"feeder": ",".join(tr.feeders), "crews": format_crews(tr.crews), "family": tr.family,
                   "updates": tr.updates, "workers": tr.workers, "episodes_per_update": tr.episodes_per_update,
                   "bc_warmstart_updates": tr.bc_warmstart_updates, "expert": tr.expert, "dagger": tr.dagger,
