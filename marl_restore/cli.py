@@ -606,10 +606,11 @@ def select_cmd(
     """Rank checkpoints on the same storms, more of them than training's validation: every
     candidate a run kept (``RUN/candidates/``) or any checkpoint files, with paired tests against
     the leader."""
+    import pandas as pd  # lazy: pandas is slow to import
+
     from .eval import EvalConfig
     from .eval.report import format_frame
     from .eval.select import RANK_BY, candidate_files, rank_checkpoints
-    from .eval.stats import fmt_num
     from .models.checkpoint import CheckpointError
 
     if by not in RANK_BY:
@@ -633,18 +634,22 @@ def select_cmd(
         results, ranking = rank_checkpoints(files, cfg, by=by)
     except (CheckpointError, ValueError) as exc:
         fail(str(exc))
-    show = ranking.assign(
-        update=ranking["update"].astype(str), n=ranking["n"].astype(str),
-        total_ens_mwh=[fmt_num(v) for v in ranking["total_ens_mwh"]],
-        median_ens_mwh=[fmt_num(v) for v in ranking["median_ens_mwh"]],
-        median_crit_t95_min=[fmt_num(v) for v in ranking["median_crit_t95_min"]],
-        total_crit_out_h=[fmt_num(v) for v in ranking["total_crit_out_h"]],
-        p_ens=["-" if math.isnan(v) else f"{v:.2g}" for v in ranking["p_ens"]],
-        leader_better=["-" if math.isnan(v) else f"{100 * v:.0f}%" for v in ranking["leader_better"]],
-        leader_worse=["-" if math.isnan(v) else f"{100 * v:.0f}%" for v in ranking["leader_worse"]],
-    ).drop(columns=["path"]).set_index("candidate")
+    def share(v):
+        return "-" if math.isnan(v) else f"{100 * v:.0f}%"
+
+    show = pd.DataFrame({  # totals in full: candidates a fraction of a per cent apart must not print alike
+        "update": ranking["update"].astype(str), "n": ranking["n"].astype(str),
+        "total ENS (MWh)": [f"{v:,.1f}" for v in ranking["total_ens_mwh"]],
+        "median ENS": [f"{v:,.2f}" for v in ranking["median_ens_mwh"]],
+        "median t95 (min)": [f"{v:,.0f}" for v in ranking["median_crit_t95_min"]],
+        "crit out (load-h)": [f"{v:,.0f}" for v in ranking["total_crit_out_h"]],
+        "p ENS": ["-" if math.isnan(v) else f"{v:.2g}" for v in ranking["p_ens"]],
+        "leader better": [share(v) for v in ranking["leader_better"]],
+        "leader worse": [share(v) for v in ranking["leader_worse"]],
+    }).set_axis(ranking["candidate"].rename("candidate"))
     table, md = format_frame(show, title=f"{len(files)} checkpoints on {feeder} K={crews} {family}, {scenarios} "
-                                         f"{split} storms, ranked by {by}")
+                                         f"{split} storms, ranked by {by} (ENS in MWh; p and shares: "
+                                         "paired against the leader)")
     console.print(table)
     best = Path(ranking["path"].iloc[0])
     console.print(f"chosen: {best}")
