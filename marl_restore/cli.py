@@ -601,7 +601,7 @@ def select_cmd(
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads per worker"),
     copy_to: Optional[Path] = typer.Option(None, help="copy the chosen checkpoint to this file"),
-    out: Optional[Path] = typer.Option(None, help="folder for ranking.csv, ranking.md and results.csv (the per-episode rows)"),
+    out: Optional[Path] = typer.Option(None, help="folder for ranking.csv, ranking.md, ranking.png and results.csv (the per-episode rows)"),
 ) -> None:
     """Rank checkpoints on the same storms, more of them than training's validation: every
     candidate a run kept (``RUN/candidates/``) or any checkpoint files, with paired tests against
@@ -610,7 +610,7 @@ def select_cmd(
 
     from .eval import EvalConfig
     from .eval.report import format_frame
-    from .eval.select import RANK_BY, candidate_files, rank_checkpoints
+    from .eval.select import RANK_BY, candidate_files, rank_checkpoints, ranking_plot
     from .models.checkpoint import CheckpointError
 
     if by not in RANK_BY:
@@ -658,6 +658,7 @@ def select_cmd(
         ranking.to_csv(out / "ranking.csv", index=False)
         results.to_csv(out / "results.csv", index=False)
         (out / "ranking.md").write_text(md + "\n", encoding="utf-8")
+        ranking_plot(results, ranking, out / "ranking.png")
         console.print(f"ranking and per-episode rows in {out}")
     if copy_to is not None:
         copy_to.parent.mkdir(parents=True, exist_ok=True)

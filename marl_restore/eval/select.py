@@ -17,12 +17,13 @@ from typing import Iterable
 import numpy as np
 import pandas as pd
 
+from .._atomic import atomic_open
 from ..models.checkpoint import CANDIDATES, load_checkpoint
 from .config import EvalConfig
 from .runner import evaluate
 from .stats import paired_comparison
 
-__all__ = ["RANK_BY", "candidate_files", "rank_checkpoints"]
+__all__ = ["RANK_BY", "candidate_files", "rank_checkpoints", "ranking_plot"]
 
 #: ranking criteria: name -> (column of the ranking table, lower is better)
 RANK_BY = {"total-ens": "total_ens_mwh", "median-ens": "median_ens_mwh", "median-t95": "median_crit_t95_min",
@@ -111,3 +112,36 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
     ranking["leader_better"] = [pc[c]["a_beats_b"] if c in pc else np.nan for c in ranking["candidate"]]
     ranking["leader_worse"] = [pc[c]["b_beats_a"] if c in pc else np.nan for c in ranking["candidate"]]
     return results, ranking
+
+
+def ranking_plot(results: pd.DataFrame, ranking: pd.DataFrame, path: str | Path) -> Path:
+    """A PNG of :func:`rank_checkpoints`' outcome, best first: each candidate's total ENS, and its
+    storm-by-storm ENS minus the leader's (a box per candidate; above 0, the leader was better)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # lazy: matplotlib is slow to import
+    from matplotlib.figure import Figure  # lazy: as above
+
+    path = Path(path)
+    names = list(ranking["candidate"])
+    wide = results.pivot_table(index=["feeder", "n_crews", "family", "seed"], columns="method", values="ens_mwh",
+                               aggfunc="first")
+    diffs = [(wide[c] - wide[names[0]]).dropna().to_numpy(float) for c in names]
+    fig = Figure(figsize=(11.0, max(3.0, 0.35 * len(names) + 1.5)))
+    FigureCanvasAgg(fig)
+    y = np.arange(len(names))[::-1]
+    ax = fig.add_subplot(1, 2, 1)
+    ax.plot(ranking["total_ens_mwh"], y, "o", color="tab:blue")  # points: an axis that does not start at 0
+    ax.set_yticks(y)
+    ax.set_yticklabels(names)
+    ax.set_xlabel(f"total ENS (MWh), {int(ranking['n'].iloc[0])} storms")
+    ax.grid(True, axis="x", alpha=0.3)
+    ax = fig.add_subplot(1, 2, 2)
+    ax.boxplot(diffs, vert=False, positions=y, showfliers=True)
+    ax.axvline(0.0, color="grey", lw=0.8)
+    ax.set_yticks(y)
+    ax.set_yticklabels([])
+    ax.set_xlabel(f"ENS minus {names[0]}'s, per storm (MWh)")
+    ax.grid(True, axis="x", alpha=0.3)
+    fig.tight_layout()
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, dpi=120, format="png")
+    return path

@@ -115,5 +115,6 @@ def test_select_command(run, tmp_path):
     assert r.exit_code == 0, r.output
     ranking = pd.read_csv(out / "ranking.csv")
     assert len(ranking) == 2 and (out / "results.csv").is_file() and (out / "ranking.md").is_file()
+    assert (out / "ranking.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert chosen.read_bytes() == open(ranking["path"].iloc[0], "rb").read()
     assert f"chosen: {ranking['path'].iloc[0]}" in r.output.replace("\n", "")
