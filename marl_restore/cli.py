@@ -446,6 +446,8 @@ def train(
     value_coef: float = typer.Option(0.5, min=0.0, help="weight of the value loss (lower it when fine-tuning on a feeder with other returns)"),
     reward: str = typer.Option("", help="team reward weights changed from the defaults, e.g. crit_out_per_h=0.5 "
                                         "(ens_per_mwh, travel_per_km, idle_per_crew_h, violation, crit_restored, crit_out_per_h)"),
+    temperature: float = typer.Option(1.0, help="softmax temperature of the sampled rollouts (PPO, DAgger); "
+                                                "validation and evaluation play the most likely action"),
     curriculum: bool = typer.Option(False, help="start with one family and fewer crews, then widen"),
     eval_every: int = typer.Option(10, min=0, help="evaluate on validation seeds every N updates (0: never)"),
     eval_scenarios: int = typer.Option(8, min=1, help="validation scenarios per evaluation"),
@@ -479,7 +481,7 @@ def train(
                          workers=workers, episodes_per_update=episodes_per_update, seed=seed,
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
                          eval_scenarios=eval_scenarios, horizon_h=horizon_h, expert=expert, dagger=dagger, lr=lr,
-                         bc_aggregate=bc_aggregate,
+                         bc_aggregate=bc_aggregate, temperature=temperature,
                          entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0,
                          value_coef=value_coef, reward=reward, encoder=encoder, memory=memory, critic=critic,
                          rollout_envs=rollout_envs, torch_threads=torch_threads, device=device,

@@ -100,7 +100,9 @@ def ppo_update(net, optimizer, batch: RolloutBatch, cfg: TrainConfig, vnorm: Run
     for _ in range(cfg.epochs):
         order = rng.permutation(len(batch.chunks))
         for s in range(0, len(order), chunks_per_mb):
-            idx, logp, ent, v = evaluate_chunks(net, batch, order[s:s + chunks_per_mb], actions)
+            # PPO's ratio is against the behaviour policy, which sampled at cfg.temperature; cloning fits the logits
+            idx, logp, ent, v = evaluate_chunks(net, batch, order[s:s + chunks_per_mb], actions,
+                                                1.0 if bc else cfg.temperature)
             act = batch.active[idx].float()
             n_act = act.sum().clamp(min=1.0)
             if bc:

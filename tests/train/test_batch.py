@@ -89,6 +89,25 @@ def test_batched_chunks_equal_the_per_step_path_with_the_same_loss(mixed, monkey
         torch.testing.assert_close(grads[0][1][n], grads[1][1][n], rtol=1e-3, atol=1e-6, msg=n)
 
 
+@pytest.mark.parametrize("temperature", [1.0, 0.5])
+def test_ppo_ratio_is_one_before_the_policy_moves(toy_feeder, temperature):
+    """Rollouts at a temperature: with a zero learning rate every PPO ratio is 1 (no KL, nothing clipped),
+    i.e. the update's log-probs are the behaviour policy's at that same temperature."""
+    cfg = TrainConfig(feeders=(toy_feeder,), crews=(2,), horizon_h=24.0, chunk_len=3, minibatch_size=24,
+                      temperature=temperature, epochs=2)
+    results = RolloutPool(0).run(_net(), [EpisodeTask(toy_feeder, 2, "hurricane", 1_000_003, 5)], cfg)
+    vn = RunningMeanStd()
+    b = build_batch(results, cfg, vn)
+    vn.update(b.returns.numpy())
+    net = _net()
+    st = ppo_update(net, torch.optim.Adam(net.parameters(), lr=0.0), b, cfg, vn, 0.0, np.random.default_rng(0))
+    assert st["approx_kl"] < 1e-6 and st["clip_frac"] == 0.0
+    _, logp_t, _, _ = evaluate_chunks(net, b, np.arange(len(b.chunks)), b.actions, temperature)
+    _, logp_1, _, _ = evaluate_chunks(net, b, np.arange(len(b.chunks)), b.actions, 1.0)
+    if temperature != 1.0:  # the check can fail: at another temperature the log-probs differ
+        assert not torch.allclose(logp_t, logp_1, atol=1e-3)
+
+
 def test_ppo_update_on_a_mixed_feeder_batch(mixed):
     cfg, results = mixed
     vn = RunningMeanStd()
