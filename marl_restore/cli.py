@@ -636,6 +636,7 @@ def select_cmd(
         results, ranking = rank_checkpoints(files, cfg, by=by)
     except (CheckpointError, ValueError) as exc:
         fail(str(exc))
+
     def share(v):
         return "-" if math.isnan(v) else f"{100 * v:.0f}%"
 

@@ -21,7 +21,7 @@ from .._atomic import atomic_open
 from ..models.checkpoint import CANDIDATES, load_checkpoint
 from .config import EvalConfig
 from .runner import evaluate
-from .stats import paired_comparison
+from .stats import SCENARIO_KEYS, paired_comparison
 
 __all__ = ["RANK_BY", "candidate_files", "rank_checkpoints", "ranking_plot"]
 
@@ -72,9 +72,9 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
         ``(results, ranking)``: the per-episode rows (``method`` = the candidate's label) and one
         row per candidate, best first: ``candidate``, ``path``, ``update`` (from the checkpoint),
         ``n``, ``total_ens_mwh``, ``median_ens_mwh``, ``median_crit_t95_min``, ``total_crit_out_h``
-        (critical load-hours without supply), then against the
-        leader (empty on its own row) the two-sided paired Wilcoxon ``p_ens``, ``leader_better``
-        and ``leader_worse`` (shares of storms with the leader's ENS lower / higher).
+        (critical load-hours without supply), then against the leader (empty on its own row) the
+        two-sided paired Wilcoxon ``p_ens``, ``leader_better`` and ``leader_worse`` (shares of storms
+        with the leader's ENS lower / higher).
 
     Raises:
         ValueError: ``by`` unknown, ``cfg.split == "test"``, or a file that is not a checkpoint.
@@ -122,8 +122,7 @@ def ranking_plot(results: pd.DataFrame, ranking: pd.DataFrame, path: str | Path)
 
     path = Path(path)
     names = list(ranking["candidate"])
-    wide = results.pivot_table(index=["feeder", "n_crews", "family", "seed"], columns="method", values="ens_mwh",
-                               aggfunc="first")
+    wide = results.pivot_table(index=list(SCENARIO_KEYS), columns="method", values="ens_mwh", aggfunc="first")
     diffs = [(wide[c] - wide[names[0]]).dropna().to_numpy(float) for c in names]
     fig = Figure(figsize=(11.0, max(3.0, 0.35 * len(names) + 1.5)))
     FigureCanvasAgg(fig)

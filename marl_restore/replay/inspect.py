@@ -74,8 +74,8 @@ class Replay:
         travel = float(st["travel_km"].iloc[-1]) if len(st) else 0.0
         n_dec = len(self.decisions)
         replans = int(self.decisions["t_h"].nunique()) if n_dec else 0
-        return {"ens_mwh": ens, "crit_t95_min": t95, "crit_out_h": crit_out, "travel_km": travel, "decisions": n_dec, "replans": replans,
-                "repairs": int((self.events["event"] == "repair_end").sum())}
+        return {"ens_mwh": ens, "crit_t95_min": t95, "crit_out_h": crit_out, "travel_km": travel, "decisions": n_dec,
+                "replans": replans, "repairs": int((self.events["event"] == "repair_end").sum())}
 
     # ------------------------------------------------------------------ views
     def timeline(self, kinds: tuple[str, ...] = ("ticket", "repair_start", "repair_end", "switch_end",
