@@ -95,15 +95,11 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
         df = evaluate(c, progress=progress, title=f"{i}/{len(files)} {label}")
         frames.append(df.assign(method=label))
     results = pd.concat(frames, ignore_index=True)
-    g = results.groupby("method", sort=False)
-    ranking = pd.DataFrame({
-        "candidate": labels, "path": [str(f) for f in files], "update": updates,
-        "n": [int(g.get_group(x)["ens_mwh"].size) for x in labels],
-        "total_ens_mwh": [float(g.get_group(x)["ens_mwh"].sum()) for x in labels],
-        "median_ens_mwh": [float(g.get_group(x)["ens_mwh"].median()) for x in labels],
-        "median_crit_t95_min": [float(g.get_group(x)["crit_t95_min"].median()) for x in labels],
-        "total_crit_out_h": [float(g.get_group(x)["crit_out_h"].sum()) for x in labels],
-    })
+    agg = results.groupby("method").agg(
+        n=("ens_mwh", "size"), total_ens_mwh=("ens_mwh", "sum"), median_ens_mwh=("ens_mwh", "median"),
+        median_crit_t95_min=("crit_t95_min", "median"), total_crit_out_h=("crit_out_h", "sum")).loc[labels]
+    ranking = pd.DataFrame({"candidate": labels, "path": [str(f) for f in files], "update": updates,
+                            **{c: agg[c].to_numpy() for c in agg.columns}})
     ranking = ranking.sort_values([RANK_BY[by], "total_ens_mwh"], kind="stable").reset_index(drop=True)
     leader = ranking["candidate"].iloc[0]
     pc = {row["b"]: row for _, row in paired_comparison(results, "ens_mwh", methods=list(ranking["candidate"])).iterrows()

@@ -70,7 +70,7 @@ class Replay:
             durations.append(t_back - t_out)
         t95 = critical_t95_min(durations)
         # critical load-hours out: the critical loads not served in each state record x the time to the next
-        crit_out = float(sum((~crit[i]).sum() * (times[i + 1] - times[i]) for i in range(len(st))))
+        crit_out = float(((~crit).sum(axis=1) * np.diff(times)).sum()) if len(st) else 0.0
         travel = float(st["travel_km"].iloc[-1]) if len(st) else 0.0
         n_dec = len(self.decisions)
         replans = int(self.decisions["t_h"].nunique()) if n_dec else 0
