@@ -503,6 +503,8 @@ def eval_cmd(
     family: str = typer.Option("mixed", help="mixed | hurricane | flood | combined | shifted"),
     scenarios: int = typer.Option(300, min=1, help="number of scenarios (first seeds of the split)"),
     split: str = typer.Option("test", help="train | validation | test"),
+    seed_offset: int = typer.Option(0, min=0, help="skip this many seeds of the split first (fresh storms for a "
+                                                   "second look at a choice)"),
     workers: int = typer.Option(2, min=1, help="parallel worker processes (--backend ray: CPUs of the local Ray)"),
     out: Path = typer.Option(Path("runs/eval"), help="folder for results.csv, run.json, tables and plots"),
     record_dir: Optional[Path] = typer.Option(None, help="record every episode as a replay file in this folder"),
@@ -555,7 +557,8 @@ def eval_cmd(
         fail("--checkpoint is for the mappo method, which is not in --methods")
     crews, fleet_t = _crews_and_fleet(crews, fleet, 6)
     cfg = EvalConfig(feeder=feeder, n_crews=crews, methods=names, family=family, n_scenarios=scenarios, split=split,
-                     workers=workers, horizon_h=horizon_h, record_dir=str(record_dir) if record_dir else None,
+                     seed_offset=seed_offset, workers=workers, horizon_h=horizon_h,
+                     record_dir=str(record_dir) if record_dir else None,
                      policy_options=options, torch_threads=torch_threads, preset=_preset(rules, "--rules"), fleet=fleet_t,
                      protection=protection, batch_envs=batch_envs, backend=backend, address=address)
     try:
@@ -576,8 +579,8 @@ def eval_cmd(
              "continue", code=130)
     wall = time.perf_counter() - t0
     paths = save_results(df, cfg, out)
-    console.print(format_table(summary_table(df), title=f"{feeder}, K={crews}, {family}, {scenarios} scenarios "
-                                                         f"({split}): median [25th-75th pct]")[0])
+    title = f"{feeder}, K={crews}, {family}, {scenarios} scenarios ({split}{_from_offset(seed_offset)})"
+    console.print(format_table(summary_table(df), title=f"{title}: median [25th-75th pct]")[0])
     if df["family"].nunique() > 1:
         console.print(format_table(per_family_table(df), title="By family")[0])
     iq = iqm_table(df)
@@ -598,7 +601,11 @@ def select_cmd(
     family: str = typer.Option("mixed", help="mixed | hurricane | flood | combined | shifted"),
     scenarios: int = typer.Option(100, min=1, help="number of scenarios (first seeds of the split)"),
     split: str = typer.Option("validation", help="validation | train (never test: it is for reporting the choice)"),
+    seed_offset: int = typer.Option(0, min=0, help="skip this many seeds of the split first (to confirm a "
+                                                   "shortlist on storms it was not chosen on)"),
     by: str = typer.Option("total-ens", help="total-ens | median-ens | median-t95 | crit-out (critical load-hours out; ties broken by total ENS)"),
+    baselines: str = typer.Option("", help="comma-separated policies ranked with the checkpoints on the same storms, "
+                                           "e.g. milp,greedy-value"),
     workers: int = typer.Option(2, min=1, help="parallel worker processes"),
     horizon_h: float = typer.Option(168.0, min=1.0, help="episode horizon (h)"),
     torch_threads: int = typer.Option(1, min=1, help="torch intra-op threads per worker"),
@@ -612,7 +619,7 @@ def select_cmd(
 
     from .eval import EvalConfig
     from .eval.report import format_frame
-    from .eval.select import RANK_BY, candidate_files, rank_checkpoints, ranking_plot
+    from .eval.select import RANK_BY, best_checkpoint, candidate_files, rank_checkpoints, ranking_plot
     from .models.checkpoint import CheckpointError
 
     if by not in RANK_BY:
@@ -630,10 +637,11 @@ def select_cmd(
         _writable_dir(out, "--out")
     _feeder(feeder)
     cfg = EvalConfig(feeder=feeder, n_crews=crews, family=family, n_scenarios=scenarios, split=split,
-                     workers=workers, horizon_h=horizon_h, torch_threads=torch_threads)
+                     seed_offset=seed_offset, workers=workers, horizon_h=horizon_h, torch_threads=torch_threads)
     try:
         cfg.validate()
-        results, ranking = rank_checkpoints(files, cfg, by=by)
+        results, ranking = rank_checkpoints(files, cfg, by=by,
+                                            baselines=[m.strip() for m in baselines.split(",") if m.strip()])
     except (CheckpointError, ValueError) as exc:
         fail(str(exc))
 
@@ -641,7 +649,7 @@ def select_cmd(
         return "-" if math.isnan(v) else f"{100 * v:.0f}%"
 
     show = pd.DataFrame({  # totals in full: candidates a fraction of a per cent apart must not print alike
-        "update": ranking["update"].astype(str), "n": ranking["n"].astype(str),
+        "update": ["-" if pd.isna(u) else str(u) for u in ranking["update"]], "n": ranking["n"].astype(str),
         "total ENS (MWh)": [f"{v:,.1f}" for v in ranking["total_ens_mwh"]],
         "median ENS": [f"{v:,.2f}" for v in ranking["median_ens_mwh"]],
         "median t95 (min)": [f"{v:,.0f}" for v in ranking["median_crit_t95_min"]],
@@ -650,11 +658,11 @@ def select_cmd(
         "leader better": [share(v) for v in ranking["leader_better"]],
         "leader worse": [share(v) for v in ranking["leader_worse"]],
     }).set_axis(ranking["candidate"].rename("candidate"))
-    table, md = format_frame(show, title=f"{len(files)} checkpoints on {feeder} K={crews} {family}, {scenarios} "
-                                         f"{split} storms, ranked by {by} (ENS in MWh; p and shares: "
-                                         "paired against the leader)")
+    table, md = format_frame(show, title=f"{len(files)} checkpoints{' and baselines' if baselines else ''} on {feeder} K={crews} {family}, {scenarios} "
+                                         f"{split} storms{_from_offset(seed_offset)}, ranked by {by} (ENS in MWh; "
+                                         "p and shares: paired against the leader)")
     console.print(table)
-    best = Path(ranking["path"].iloc[0])
+    best = best_checkpoint(ranking)
     console.print(f"chosen: {best}")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -667,6 +675,11 @@ def select_cmd(
         copy_to.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(best, copy_to)
         console.print(f"copied to {copy_to}")
+
+
+def _from_offset(seed_offset: int) -> str:
+    """`` from seed N`` for a title when the storms do not start at the split's first seed."""
+    return f" from seed {seed_offset}" if seed_offset else ""
 
 
 def _write_viewers(record_dir: Path, since: float) -> None:

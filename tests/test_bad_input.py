@@ -154,6 +154,8 @@ VALUE_CASES = {
     "method": (["eval", "--methods", "greedy-value,nope", "--scenarios", "1"], ["'nope'"]),
     "split": (["eval", "--split", "dev", "--scenarios", "1"], ["split", "dev"]),
     "too_many_scenarios": (["eval", "--scenarios", "20000"], ["n_scenarios"]),
+    "offset_past_split": (["eval", "--split", "validation", "--scenarios", "2", "--seed-offset", "9999"],
+                          ["validation", "offset 9999"]),
     "train_crews_huge": (["train", "--crews", "1-1000000000", "--out", "runs/x"], ["--crews", "[1, 1000]"]),
     "train_crews_text": (["train", "--crews", "three", "--out", "runs/y"], ["--crews 'three'"]),
     "train_expert": (["train", "--expert", "oracle", "--out", "runs/z"], ["expert"]),

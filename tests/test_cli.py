@@ -112,10 +112,11 @@ def test_cli_defaults_are_the_config_defaults():
         "simulate": {"feeder": EnvConfig.feeder, "crews": sim.n_crews, "horizon_h": sim.horizon_h,
                      "torch_threads": ev.torch_threads},
         "eval": {"feeder": ev.feeder, "crews": ev.n_crews, "methods": ",".join(ev.methods), "family": ev.family,
-                 "scenarios": ev.n_scenarios, "split": ev.split, "workers": ev.workers, "horizon_h": ev.horizon_h,
+                 "scenarios": ev.n_scenarios, "split": ev.split, "seed_offset": ev.seed_offset, "workers": ev.workers, "horizon_h": ev.horizon_h,
                  "torch_threads": ev.torch_threads, "batch_envs": ev.batch_envs, "backend": ev.backend,
                  "address": ev.address},
-        "select": {"feeder": ev.feeder, "crews": ev.n_crews, "family": ev.family, "workers": ev.workers,
+        "select": {"feeder": ev.feeder, "crews": ev.n_crews, "family": ev.family, "seed_offset": ev.seed_offset,
+                   "workers": ev.workers,
                    "horizon_h": ev.horizon_h, "torch_threads": ev.torch_threads},  # scenarios, split: its own
         "train": {"feeder": ",".join(tr.feeders), "crews": format_crews(tr.crews), "family": tr.family,
                   "updates": tr.updates, "workers": tr.workers, "episodes_per_update": tr.episodes_per_update,

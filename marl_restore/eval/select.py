@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -23,7 +23,7 @@ from .config import EvalConfig
 from .runner import evaluate
 from .stats import SCENARIO_KEYS, paired_comparison
 
-__all__ = ["RANK_BY", "candidate_files", "rank_checkpoints", "ranking_plot"]
+__all__ = ["RANK_BY", "best_checkpoint", "candidate_files", "rank_checkpoints", "ranking_plot"]
 
 #: ranking criteria: name -> (column of the ranking table, lower is better)
 RANK_BY = {"total-ens": "total_ens_mwh", "median-ens": "median_ens_mwh", "median-t95": "median_crit_t95_min",
@@ -60,13 +60,16 @@ def _label(path: Path) -> str:
 
 
 def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "total-ens",
-                     progress: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
+                     progress: bool = True, baselines: Sequence[str] = ()) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Play every checkpoint as ``mappo`` on the storms of ``cfg`` and rank them.
 
     Args:
         cfg: the storms and settings (its ``methods`` and ``policy_options`` are replaced); its
             ``split`` must not be ``"test"``.
         by: a key of :data:`RANK_BY`; ties on it are broken by total ENS.
+        baselines: policy names (e.g. ``("milp", "greedy-value")``) played on the same storms and
+            ranked with the checkpoints, each under its own name, with an empty ``path`` and no
+            ``update``: whether a candidate beats the teachers is then read off the same table.
 
     Returns:
         ``(results, ranking)``: the per-episode rows (``method`` = the candidate's label) and one
@@ -77,7 +80,8 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
         with the leader's ENS lower / higher).
 
     Raises:
-        ValueError: ``by`` unknown, ``cfg.split == "test"``, or a file that is not a checkpoint.
+        ValueError: ``by`` unknown, ``cfg.split == "test"``, a file that is not a checkpoint, an
+            unknown baseline, or one named like a candidate.
     """
     if by not in RANK_BY:
         raise ValueError(f"by = {by!r}: choose one of {', '.join(RANK_BY)}")
@@ -88,17 +92,27 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
     labels = [_label(f) for f in files]
     if len(set(labels)) < len(labels):  # two runs with one name: tell them apart by the whole path
         labels = [str(f) for f in files]
+    baselines = tuple(dict.fromkeys(baselines))
+    if clash := set(baselines) & set(labels):
+        raise ValueError(f"baselines: {', '.join(sorted(clash))} is also a candidate's name; rename the file")
+    if baselines:
+        replace(cfg, methods=baselines, policy_options={}).validate()  # an unknown name fails before any episode
     updates = [int(load_checkpoint(f)["update"]) for f in files]  # every file fails here, before any episode
     frames = []
     for i, (f, label) in enumerate(zip(files, labels), 1):
         c = replace(cfg, methods=("mappo",), policy_options={"mappo": {"checkpoint": str(f.resolve())}})
         df = evaluate(c, progress=progress, title=f"{i}/{len(files)} {label}")
         frames.append(df.assign(method=label))
+    if baselines:
+        frames.append(evaluate(replace(cfg, methods=baselines, policy_options={}), progress=progress,
+                               title=f"baselines {', '.join(baselines)}"))
+    names = labels + list(baselines)
     results = pd.concat(frames, ignore_index=True)
     agg = results.groupby("method").agg(
         n=("ens_mwh", "size"), total_ens_mwh=("ens_mwh", "sum"), median_ens_mwh=("ens_mwh", "median"),
-        median_crit_t95_min=("crit_t95_min", "median"), total_crit_out_h=("crit_out_h", "sum")).loc[labels]
-    ranking = pd.DataFrame({"candidate": labels, "path": [str(f) for f in files], "update": updates,
+        median_crit_t95_min=("crit_t95_min", "median"), total_crit_out_h=("crit_out_h", "sum")).loc[names]
+    ranking = pd.DataFrame({"candidate": names, "path": [str(f) for f in files] + [""] * len(baselines),
+                            "update": pd.array(updates + [None] * len(baselines), dtype="Int64"),
                             **{c: agg[c].to_numpy() for c in agg.columns}})
     ranking = ranking.sort_values([RANK_BY[by], "total_ens_mwh"], kind="stable").reset_index(drop=True)
     leader = ranking["candidate"].iloc[0]
@@ -110,11 +124,21 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
     return results, ranking
 
 
+def best_checkpoint(ranking: pd.DataFrame) -> Path:
+    """The file of the best-ranked checkpoint in :func:`rank_checkpoints`' ranking (baselines have no file)."""
+    return Path(ranking.loc[ranking["path"].fillna("") != "", "path"].iloc[0])
+
+
 def ranking_plot(results: pd.DataFrame, ranking: pd.DataFrame, path: str | Path) -> Path:
     """A PNG of :func:`rank_checkpoints`' outcome, best first: each candidate's total ENS, and its
     storm-by-storm ENS minus the leader's (a box per candidate; above 0, the leader was better)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg  # lazy: matplotlib is slow to import
     from matplotlib.figure import Figure  # lazy: as above
+    import matplotlib  # lazy: as above
+
+    # boxplot's ``vert`` is deprecated from matplotlib 3.10, which has ``orientation`` in its place
+    mpl = tuple(int(v) for v in matplotlib.__version__.split(".")[:2])
+    horizontal = {"orientation": "horizontal"} if mpl >= (3, 10) else {"vert": False}
 
     path = Path(path)
     names = list(ranking["candidate"])
@@ -130,7 +154,7 @@ def ranking_plot(results: pd.DataFrame, ranking: pd.DataFrame, path: str | Path)
     ax.set_xlabel(f"total ENS (MWh), {int(ranking['n'].iloc[0])} storms")
     ax.grid(True, axis="x", alpha=0.3)
     ax = fig.add_subplot(1, 2, 2)
-    ax.boxplot(diffs, vert=False, positions=y, showfliers=True)
+    ax.boxplot(diffs, positions=y, showfliers=True, **horizontal)
     ax.axvline(0.0, color="grey", lw=0.8)
     ax.set_yticks(y)
     ax.set_yticklabels([])

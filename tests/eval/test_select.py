@@ -1,6 +1,7 @@
 """Choosing among checkpoints: which files a run folder gives, the ranking and its paired tests, the refusals."""
 
 import shutil
+from pathlib import Path
 from dataclasses import replace
 
 import numpy as np
@@ -11,7 +12,7 @@ from typer.testing import CliRunner
 
 from marl_restore.cli import app
 from marl_restore.eval import EvalConfig, evaluate
-from marl_restore.eval.select import candidate_files, rank_checkpoints
+from marl_restore.eval.select import best_checkpoint, candidate_files, rank_checkpoints
 from marl_restore.models import RestorationPolicyNet
 from marl_restore.models.checkpoint import CANDIDATES, save_checkpoint
 from marl_restore.train.config import TrainConfig
@@ -109,12 +110,52 @@ def test_select_command(run, tmp_path):
     assert r.exit_code == 2 and "no such checkpoint file or run folder" in r.output
     r = runner.invoke(app, ["select", str(run / "r1"), "--by", "best"])
     assert r.exit_code == 2 and "--by 'best'" in r.output
+    r = runner.invoke(app, ["select", str(run / "r1"), "--baselines", "greedy-value,oracle"])
+    assert r.exit_code == 2 and "oracle" in r.output
     out, chosen = tmp_path / "out", tmp_path / "chosen.pt"
     r = runner.invoke(app, ["select", str(run / "r1"), "--crews", "3", "--scenarios", "2", "--workers", "1",
-                            "--horizon-h", "48", "--out", str(out), "--copy-to", str(chosen)])
+                            "--horizon-h", "48", "--out", str(out), "--copy-to", str(chosen), "--baselines", "random"])
     assert r.exit_code == 0, r.output
-    ranking = pd.read_csv(out / "ranking.csv")
+    ranking = pd.read_csv(out / "ranking.csv", keep_default_na=False)
+    assert "random" in set(ranking["candidate"]) and "checkpoints and baselines" in r.output.replace("\n", "")
+    ranking = ranking[ranking["path"] != ""]
     assert len(ranking) == 2 and (out / "results.csv").is_file() and (out / "ranking.md").is_file()
     assert (out / "ranking.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert chosen.read_bytes() == open(ranking["path"].iloc[0], "rb").read()
     assert f"chosen: {ranking['path'].iloc[0]}" in r.output.replace("\n", "")
+
+
+def test_select_on_fresh_storms(run, tmp_path):
+    """``--seed-offset`` skips the split's first seeds: a shortlist is confirmed on storms it was not chosen on."""
+    out = tmp_path / "out"
+    r = CliRunner().invoke(app, ["select", str(run / "r1"), "--crews", "3", "--scenarios", "2", "--seed-offset", "1",
+                                 "--workers", "1", "--horizon-h", "48", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "from seed 1" in r.output.replace("\n", "")
+    got = pd.read_csv(out / "results.csv")
+    first = evaluate(replace(CFG, methods=("greedy-value",)), progress=False)  # seeds 0-2 of the split
+    assert sorted(set(got["seed"])) == sorted(first["seed"])[1:]  # seeds 1 and 2, not 0
+    r = CliRunner().invoke(app, ["select", str(run / "r1"), "--scenarios", "2", "--seed-offset", "9999"])
+    assert r.exit_code == 2 and "offset 9999" in r.output
+
+
+def test_ranking_with_baselines(run):
+    """Teachers ranked beside the checkpoints, on the same storms: their rows are their own evaluation."""
+    files = candidate_files([run / "r1"])
+    results, ranking = rank_checkpoints(files, CFG, by="median-ens", progress=False, baselines=("greedy-value", "random"))
+    assert list(ranking["median_ens_mwh"]) == sorted(ranking["median_ens_mwh"])
+    rows = ranking.set_index("candidate")
+    direct = evaluate(replace(CFG, methods=("greedy-value",)), progress=False)
+    assert rows.loc["greedy-value", "total_ens_mwh"] == pytest.approx(direct["ens_mwh"].sum())
+    assert rows.loc["greedy-value", "path"] == "" and pd.isna(rows.loc["random", "update"])
+    assert list(rows.loc[["r1/update_0000", "r1/update_0005"], "update"]) == [0, 5]
+    assert set(results["method"]) == set(ranking["candidate"]) and (ranking["n"] == 3).all()
+    # the chosen file is the best checkpoint, wherever the baselines rank
+    first_file = ranking[ranking["path"] != ""].iloc[0]
+    assert best_checkpoint(ranking) == Path(first_file["path"])
+    both = pd.concat([ranking[ranking["path"] == ""], ranking[ranking["path"] != ""]])  # baselines first
+    assert best_checkpoint(both) == Path(first_file["path"])
+    with pytest.raises(ValueError, match="'oracle'"):
+        rank_checkpoints(files, CFG, progress=False, baselines=("oracle",))
+    with pytest.raises(ValueError, match="r1/update_0000 is also a candidate"):
+        rank_checkpoints(files, CFG, progress=False, baselines=("r1/update_0000",))
