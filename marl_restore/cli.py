@@ -657,6 +657,8 @@ def select_cmd(
         "p ENS": ["-" if math.isnan(v) else f"{v:.2g}" for v in ranking["p_ens"]],
         "leader better": [share(v) for v in ranking["leader_better"]],
         "leader worse": [share(v) for v in ranking["leader_worse"]],
+        "t95 vs leader [95% CI]": ["-" if math.isnan(d) else f"{d:+,.0f} [{lo:+,.0f}, {hi:+,.0f}]"
+                                   for d, lo, hi in ranking[["t95_diff_min", "t95_diff_lo", "t95_diff_hi"]].to_numpy()],
     }).set_axis(ranking["candidate"].rename("candidate"))
     table, md = format_frame(show, title=f"{len(files)} checkpoints{' and baselines' if baselines else ''} on {feeder} K={crews} {family}, {scenarios} "
                                          f"{split} storms{_from_offset(seed_offset)}, ranked by {by} (ENS in MWh; "

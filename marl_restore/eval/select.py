@@ -21,7 +21,7 @@ from .._atomic import atomic_open
 from ..models.checkpoint import CANDIDATES, load_checkpoint
 from .config import EvalConfig
 from .runner import evaluate
-from .stats import SCENARIO_KEYS, paired_comparison
+from .stats import SCENARIO_KEYS, paired_comparison, paired_median_diff_ci
 
 __all__ = ["RANK_BY", "best_checkpoint", "candidate_files", "rank_checkpoints", "ranking_plot"]
 
@@ -77,7 +77,8 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
         ``n``, ``total_ens_mwh``, ``median_ens_mwh``, ``median_crit_t95_min``, ``total_crit_out_h``
         (critical load-hours without supply), then against the leader (empty on its own row) the
         two-sided paired Wilcoxon ``p_ens``, ``leader_better`` and ``leader_worse`` (shares of storms
-        with the leader's ENS lower / higher).
+        with the leader's ENS lower / higher), and the candidate's median critical t95 minus the
+        leader's, ``t95_diff_min``, with its paired bootstrap 95 % CI ``t95_diff_lo``-``t95_diff_hi``.
 
     Raises:
         ValueError: ``by`` unknown, ``cfg.split == "test"``, a file that is not a checkpoint, an
@@ -121,6 +122,10 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
     ranking["p_ens"] = [pc[c]["p_value"] if c in pc else np.nan for c in ranking["candidate"]]
     ranking["leader_better"] = [pc[c]["a_beats_b"] if c in pc else np.nan for c in ranking["candidate"]]
     ranking["leader_worse"] = [pc[c]["b_beats_a"] if c in pc else np.nan for c in ranking["candidate"]]
+    t95 = results.pivot_table(index=list(SCENARIO_KEYS), columns="method", values="crit_t95_min", aggfunc="first",
+                              dropna=False)
+    ci = [paired_median_diff_ci(t95[c], t95[leader]) if c != leader else (np.nan,) * 3 for c in ranking["candidate"]]
+    ranking[["t95_diff_min", "t95_diff_lo", "t95_diff_hi"]] = np.array(ci, dtype=float).reshape(-1, 3)
     return results, ranking
 
 

@@ -18,6 +18,7 @@ from ..policies.episode import METRIC
 
 __all__ = ["SUMMARY_METRICS", "GAP_METRIC", "summary_table", "formatted_summary", "per_family_table", "per_feeder_table",
            "paired_comparison", "paired_differences", "format_paired", "TIE_ATOL", "TIE_RTOL", "iqm", "iqm_bootstrap_ci", "iqm_table", "fmt_num",
+           "paired_median_diff_ci",
            "SCENARIO_KEYS"]
 
 #: (column, header) of the summary table, as in Table II of the paper (plus replans and violations)
@@ -194,6 +195,29 @@ def iqm_bootstrap_ci(x, n_boot: int = 2000, alpha: float = 0.05, seed: int = 0) 
     boots = _st.trim_mean(x[idx], 0.25, axis=1)
     lo, hi = np.quantile(boots, [alpha / 2, 1 - alpha / 2])
     return float(lo), float(hi)
+
+
+def paired_median_diff_ci(a, b, n_boot: int = 4000, alpha: float = 0.05, seed: int = 0) -> tuple[float, float, float]:
+    """``(median(a) - median(b), lo, hi)``: the difference of two methods' medians over the same
+    scenarios, with a percentile-bootstrap CI that resamples scenarios jointly (both methods keep
+    their pairing). Scenarios where either value is NaN are dropped.
+
+    A median over storms can sit where the distribution is thin (critical t95 on ieee13 jumps
+    from about 800 to 2,500 min between its 40th and 60th percentiles), so two policies' medians
+    can differ by tens of minutes while the CI spans hundreds: this says whether a ranking on it
+    means anything.
+    """
+    a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    if a.shape != b.shape:
+        raise ValueError(f"paired_median_diff_ci: a has {a.size} values and b {b.size}; they must pair")
+    keep = np.isfinite(a) & np.isfinite(b)
+    a, b = a[keep], b[keep]
+    if len(a) == 0:
+        return float("nan"), float("nan"), float("nan")
+    idx = np.random.default_rng(seed).integers(0, len(a), size=(int(n_boot), len(a)))
+    boots = np.median(a[idx], axis=1) - np.median(b[idx], axis=1)
+    lo, hi = np.quantile(boots, [alpha / 2, 1 - alpha / 2])
+    return float(np.median(a) - np.median(b)), float(lo), float(hi)
 
 
 def iqm_table(df: pd.DataFrame, metric: str = "ens_mwh", by: Sequence[str] | str = ("method",),

@@ -77,6 +77,10 @@ def test_ranking_is_paired_on_the_same_storms(run):
     assert np.isnan(lead["p_ens"]) and np.isnan(lead["leader_better"])
     twin = ranking.iloc[1:][ranking.iloc[1:]["total_ens_mwh"] == lead["total_ens_mwh"]]
     assert len(twin) >= 1 and (twin["p_ens"] == 1.0).all() and (twin["leader_better"] == 0).all()
+    assert np.isnan(lead["t95_diff_min"])
+    rest = ranking.iloc[1:].dropna(subset=["t95_diff_min"])
+    assert ((rest["t95_diff_lo"] <= rest["t95_diff_min"]) & (rest["t95_diff_min"] <= rest["t95_diff_hi"])).all()
+    assert (twin[["t95_diff_min", "t95_diff_lo", "t95_diff_hi"]].fillna(0.0) == 0.0).all().all()  # same storms, same t95
     # the episodes are the evaluator's own: the same as `eval --checkpoint`
     direct = evaluate(replace(CFG, methods=("mappo",), policy_options={"mappo": {"checkpoint": str(files[1].resolve())}}),
                       progress=False)

@@ -40,6 +40,29 @@ def test_iqm_ci_contains_iqm_and_shrinks_with_n():
     assert stats.iqm_bootstrap_ci(x, seed=3) == stats.iqm_bootstrap_ci(x, seed=3)
 
 
+def test_paired_median_diff_ci():
+    rng = np.random.default_rng(0)
+    b = rng.uniform(0, 3000, size=200)
+    # a constant shift moves every resample's medians by the same amount: the CI is the shift itself
+    d, lo, hi = stats.paired_median_diff_ci(b - 40.0, b, n_boot=500)
+    assert d == pytest.approx(-40.0) and lo == pytest.approx(-40.0) and hi == pytest.approx(-40.0)
+    # the point estimate is the difference of the medians (hand example: medians 2 and 5), NaN pairs dropped
+    d, lo, hi = stats.paired_median_diff_ci([1.0, 2.0, 9.0, np.nan], [5.0, 4.0, 6.0, 0.0], n_boot=500)
+    assert d == pytest.approx(2.0 - 5.0) and lo <= hi
+    # two policies drawn alike: the interval covers 0, and more storms narrow it
+    widths = []
+    for n in (50, 800):
+        x, y = rng.uniform(0, 3000, size=n), rng.uniform(0, 3000, size=n)
+        d, lo, hi = stats.paired_median_diff_ci(x, y, n_boot=1000, seed=1)
+        assert lo <= 0.0 <= hi and lo <= d <= hi
+        widths.append(hi - lo)
+    assert widths[1] < widths[0] / 2
+    assert stats.paired_median_diff_ci(x, y, seed=3) == stats.paired_median_diff_ci(x, y, seed=3)
+    assert all(np.isnan(stats.paired_median_diff_ci([np.nan], [1.0])))
+    with pytest.raises(ValueError, match="a has 2 values and b 3"):
+        stats.paired_median_diff_ci([1, 2], [1, 2, 3])
+
+
 def test_wilcoxon_clear_shift_and_identical():
     rng = np.random.default_rng(0)
     base = rng.uniform(10, 50, size=30)
