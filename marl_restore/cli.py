@@ -660,9 +660,10 @@ def select_cmd(
         "t95 vs leader [95% CI]": ["-" if math.isnan(d) else f"{d:+,.0f} [{lo:+,.0f}, {hi:+,.0f}]"
                                    for d, lo, hi in ranking[["t95_diff_min", "t95_diff_lo", "t95_diff_hi"]].to_numpy()],
     }).set_axis(ranking["candidate"].rename("candidate"))
-    table, md = format_frame(show, title=f"{len(files)} checkpoints{' and baselines' if baselines else ''} on {feeder} K={crews} {family}, {scenarios} "
-                                         f"{split} storms{_from_offset(seed_offset)}, ranked by {by} (ENS in MWh; "
-                                         "p and shares: paired against the leader)")
+    what = f"{len(files)} checkpoints" + (" and baselines" if baselines else "")
+    table, md = format_frame(show, title=f"{what} on {feeder} K={crews} {family}, {scenarios} {split} storms"
+                                         f"{_from_offset(seed_offset)}, ranked by {by} (ENS in MWh; p and shares: "
+                                         "paired against the leader)")
     console.print(table)
     best = best_checkpoint(ranking)
     console.print(f"chosen: {best}")

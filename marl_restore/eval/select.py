@@ -4,8 +4,10 @@ Training keeps the weights of every validation in ``RUN/candidates/`` and calls 
 best validation reward ``best.pt``; that validation is a few storms per crew count, and on them two
 policies a few per cent apart rank at random. :func:`rank_checkpoints` plays every candidate (the
 candidates of run folders, or checkpoint files) on the same, larger set of storms and ranks them
-with paired tests against the leader. It refuses the test split: a policy chosen on the storms it
-is reported on has an optimistic score.
+with paired tests against the leader, optionally beside baseline policies on the same storms. It
+refuses the test split: a policy chosen on the storms it is reported on has an optimistic score.
+The best of several candidates is flattered by the storms it was chosen on too, so a shortlist is
+best confirmed on fresh validation storms (``EvalConfig.seed_offset``).
 """
 
 from __future__ import annotations
