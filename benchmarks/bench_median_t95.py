@@ -8,7 +8,10 @@ tens of minutes. This script reads evaluation results (``results.csv`` of ``marl
 
 * both medians, their difference and its paired bootstrap 95 % CI
   (:func:`marl_restore.eval.stats.paired_median_diff_ci`);
-* the mean paired difference and the shares of storms better and worse.
+* the mean paired difference and the shares of storms better and worse;
+* the share of storms where each leaves a critical load out to the end of the episode (t95 at the
+  horizon; the horizon is the largest t95 in the file, 168 h by default), and how many of those
+  storms the candidate restores.
 
 It draws the empirical CDFs of critical t95 per storm set to ``--plot``, with the medians marked.
 
@@ -38,6 +41,8 @@ def compare(df: pd.DataFrame, candidate: str, references: list[str]) -> pd.DataF
     if candidate not in wide:
         raise SystemExit(f"--candidate {candidate!r}: not a method of this results file (it has "
                          f"{', '.join(map(str, wide.columns))})")
+    horizon = float(np.nanmax(wide.to_numpy(float)))  # t95 at the horizon: never restored in the episode
+    at_cap = wide >= horizon - 1e-6
     rows = []
     for ref in references:
         if ref not in wide:
@@ -47,7 +52,11 @@ def compare(df: pd.DataFrame, candidate: str, references: list[str]) -> pd.DataF
         diff = pair[candidate] - pair[ref]
         rows.append({"reference": ref, "n": len(pair), "candidate median": pair[candidate].median(),
                      "reference median": pair[ref].median(), "difference": d, "ci_lo": lo, "ci_hi": hi,
-                     "mean paired difference": diff.mean(), "better": (diff < 0).mean(), "worse": (diff > 0).mean()})
+                     "mean paired difference": diff.mean(), "better": (diff < 0).mean(), "worse": (diff > 0).mean(),
+                     "candidate out all episode": at_cap.loc[pair.index, candidate].mean(),
+                     "reference out all episode": at_cap.loc[pair.index, ref].mean(),
+                     "of those, candidate restores": int((at_cap.loc[pair.index, ref]
+                                                          & ~at_cap.loc[pair.index, candidate]).sum())})
     return pd.DataFrame(rows)
 
 
