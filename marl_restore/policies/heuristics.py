@@ -108,8 +108,11 @@ class GreedyValuePolicy:
         cw = self.critical_weight
         comp = obs["component"]
         if kind == "tree":  # clear the trees that block the most valuable repairs
+            # MIN_VALUE_MW as for line crews: a blocked fault that restores nothing on its own yet is
+            # still cleared eventually (without it, it scored 0, counted as infeasible, and line crews
+            # could never reach it)
             blocked = (comp[:, _C.value_mw] + self.blocked_weight * comp[:, _C.section_gain_mw]
-                       + comp[:, _C.blocked_mw]) * (1.0 + cw * comp[:, _C.critical])
+                       + comp[:, _C.blocked_mw] + MIN_VALUE_MW) * (1.0 + cw * comp[:, _C.critical])
             hours = comp[:, _C.travel_10h] * TRAVEL_SCALE_H + CLEAR_ESTIMATE_H
             s[L.block("repair")] = blocked / np.maximum(hours, 1e-3)
         else:

@@ -5,6 +5,7 @@ import pytest
 
 from marl_restore.envs.observation import FEATURES
 from marl_restore.policies import available_policies, make_policy
+from marl_restore.policies.heuristics import CLEAR_ESTIMATE_H, MIN_VALUE_MW, TRAVEL_SCALE_H
 from marl_restore.sim.crews import ActionLayout
 
 C = {n: i for i, n in enumerate(FEATURES["component"])}
@@ -111,6 +112,21 @@ def test_each_crew_type_does_its_own_job():
     p.reset(_info(2))
     assert p.act(_obs(rows, kind="tree"), "crew_0") == 1
     assert p.act(_obs(rows, kind="tree", mask=[0, 0, 1, 1]), "crew_0") == 2  # nothing to clear: HOLD
+
+
+def test_a_tree_crew_clears_a_fault_that_restores_nothing_yet():
+    """A tree-blocked fault worth nothing on its own (another fault or a fuse still darkens its loads)
+    is cleared rather than left: only after the clearing can a line crew repair it (0.6.4's defect:
+    its score was 0, which counts as infeasible, so the tree crew held for the rest of the storm)."""
+    rows = [dict(value_mw=0.0, needs_clearing=1, travel_10h=0.1, est_repair_12h=0.5)]
+    p = make_policy("greedy-value")
+    p.reset(_info(1))
+    obs = _obs(rows, kind="tree")
+    assert p.act(obs, "crew_0") == 0
+    hours = 0.1 * TRAVEL_SCALE_H + CLEAR_ESTIMATE_H
+    assert p._score_all(obs, "crew_0")[0] == pytest.approx(MIN_VALUE_MW / hours)
+    critical = _obs([dict(rows[0], critical=1)], kind="tree")  # a critical load's is worth 1 + 2 times that
+    assert p._score_all(critical, "crew_0")[0] == pytest.approx(3 * MIN_VALUE_MW / hours)
 
 
 def test_travel_aware_penalises_long_drives():
