@@ -33,6 +33,11 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+def _names(text: str) -> tuple[str, ...]:
+    """The names of a comma-separated option, stripped, empty ones dropped."""
+    return tuple(m.strip() for m in text.split(",") if m.strip())
+
+
 def _writable_file(path: Path, option: str) -> Path:
     """Check, before any work, that ``path`` can be written (its folder exists or can be made)."""
     if path.is_dir():
@@ -539,12 +544,12 @@ def eval_cmd(
     _backend(backend, address)
     started = time.time()
     if preset != "none":
-        chosen = None if methods == _DEFAULT_METHODS else tuple(m.strip() for m in methods.split(",") if m.strip())
+        chosen = None if methods == _DEFAULT_METHODS else _names(methods)
         _study(preset, cells, scenarios, workers, out, milp_cap, batch_envs, torch_threads, backend, address, chosen)
         return
     if cells:
         fail("--cells selects cells of a --preset study: give --preset paper or paper-rules")
-    names = tuple(m.strip() for m in methods.split(",") if m.strip())
+    names = _names(methods)
     _writable_dir(out, "--out")
     if record_dir is not None:
         _writable_dir(record_dir, "--record-dir")
@@ -640,8 +645,7 @@ def select_cmd(
                      seed_offset=seed_offset, workers=workers, horizon_h=horizon_h, torch_threads=torch_threads)
     try:
         cfg.validate()
-        results, ranking = rank_checkpoints(files, cfg, by=by,
-                                            baselines=[m.strip() for m in baselines.split(",") if m.strip()])
+        results, ranking = rank_checkpoints(files, cfg, by=by, baselines=_names(baselines))
     except (CheckpointError, ValueError) as exc:
         fail(str(exc))
 

@@ -98,17 +98,16 @@ def rank_checkpoints(files: Iterable[str | Path], cfg: EvalConfig, by: str = "to
     baselines = tuple(dict.fromkeys(baselines))
     if clash := set(baselines) & set(labels):
         raise ValueError(f"baselines: {', '.join(sorted(clash))} is also a candidate's name; rename the file")
-    if baselines:
-        replace(cfg, methods=baselines, policy_options={}).validate()  # an unknown name fails before any episode
+    # an unknown name fails here, before any episode
+    base_cfg = replace(cfg, methods=baselines, policy_options={}).validate() if baselines else None
     updates = [int(load_checkpoint(f)["update"]) for f in files]  # every file fails here, before any episode
     frames = []
     for i, (f, label) in enumerate(zip(files, labels), 1):
         c = replace(cfg, methods=("mappo",), policy_options={"mappo": {"checkpoint": str(f.resolve())}})
         df = evaluate(c, progress=progress, title=f"{i}/{len(files)} {label}")
         frames.append(df.assign(method=label))
-    if baselines:
-        frames.append(evaluate(replace(cfg, methods=baselines, policy_options={}), progress=progress,
-                               title=f"baselines {', '.join(baselines)}"))
+    if base_cfg is not None:
+        frames.append(evaluate(base_cfg, progress=progress, title=f"baselines {', '.join(baselines)}"))
     names = labels + list(baselines)
     results = pd.concat(frames, ignore_index=True)
     agg = results.groupby("method").agg(
