@@ -19,7 +19,7 @@ CRITICS = ("central", "local")
 __all__ = ["TrainConfig", "EXPERTS"]
 
 #: the policies behaviour cloning can imitate: the heuristics and the rolling MILP
-EXPERTS = HEURISTIC_EXPERTS + ("milp",)
+EXPERTS = HEURISTIC_EXPERTS + ("milp", "hindsight")
 
 
 @dataclass(frozen=True)
@@ -76,8 +76,11 @@ class TrainConfig:
             ``epochs`` passes of cross-entropy plus the value loss); 0 disables.
         temperature: softmax temperature of the behaviour policy during rollouts.
         expert: the policy imitated by the warm start (and logged as the expert action):
-            ``switch-greedy`` (default), ``greedy-value``, ``travel-aware`` or ``milp`` (the rolling
-            MILP at its default 1 s cap: it labels every decision the rollouts reach).
+            ``switch-greedy`` (default), ``greedy-value``, ``travel-aware``, ``milp`` (the rolling
+            MILP at its default 1 s cap: it labels every decision the rollouts reach) or
+            ``hindsight`` (the hindsight incumbent, a privileged expert: it is given each episode's
+            true scenario, as in evaluation, and labels with its plan what the learner sees only
+            through observations).
         bc_aggregate: behaviour cloning fits the datasets of the last this many iterations together
             (DAgger's aggregation; 1: the current one only). Every iteration's labelled decisions
             are written to ``bc_data/iter_NNN.npz`` in the run folder and read back from there.

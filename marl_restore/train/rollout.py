@@ -145,9 +145,18 @@ class _RolloutActor:
         self.index: dict[str, int] = {}
         self.team_reward = 0.0
 
+    @property
+    def uses_hindsight(self) -> bool:
+        """A privileged expert (``hindsight``) is given the episode's truth: the episode loop calls
+        :meth:`see_scenario` after :meth:`reset`, as for the expert on its own."""
+        return bool(getattr(self.expert, "uses_hindsight", False))
+
     def reset(self, env_info: dict, seed: int | None = None) -> None:
         self.index = {a: k for k, a in enumerate(env_info["agents"])}
-        self.expert.reset(env_info)
+        self.expert.reset(env_info, seed)
+
+    def see_scenario(self, scenario, feeder, sim_config, env_config=None) -> None:
+        self.expert.see_scenario(scenario, feeder, sim_config, env_config)
 
     def on_turn(self, agent: str, reward: float, term: bool, trunc: bool, info: dict) -> None:
         k = self.index[agent]

@@ -84,3 +84,25 @@ def test_bc_from_the_milp_writes_and_aggregates_its_datasets(toy_feeder, tmp_pat
     assert best.is_file()
     with pytest.raises(ValueError, match="TrainConfig.updates"):
         _tiny(toy_feeder, updates=0).validate()
+
+
+def test_the_hindsight_incumbent_is_a_privileged_expert(toy_feeder):
+    """``--expert hindsight``: the rollouts give the incumbent each episode's truth. Playing on its own
+    it gets exactly the ENS it gets in evaluation, and it labels every decision the learner reaches
+    (without the truth it could not act at all)."""
+    from marl_restore.envs.restore_env import env as make_env
+    from marl_restore.policies import make_policy, run_episode
+
+    assert "hindsight" in EXPERTS
+    cfg = TrainConfig(feeders=(toy_feeder,), crews=(2,), horizon_h=24.0, expert="hindsight").validate()
+    torch.manual_seed(0)
+    net = RestorationPolicyNet(hidden=16, layers=2, gru_hidden=16)
+    tasks = [EpisodeTask(toy_feeder, 2, "hurricane", 1_000_003, 5, mode="expert"),
+             EpisodeTask(toy_feeder, 2, "hurricane", 1_000_004, 6, mode="sample", label=True)]
+    played, learner = RolloutPool(0).run(net, tasks, cfg)
+    e = make_env(config=cfg.env_config(toy_feeder, 2))
+    alone = run_episode(e, make_policy("hindsight"), options={"scenario_seed": 1_000_003, "family": "hurricane"},
+                        seed=1_000_003)
+    assert played["metrics"]["ens_mwh"] == pytest.approx(alone["ens_mwh"], rel=1e-12)
+    labels = np.concatenate([tr["expert"] for tr in learner["trajectories"]])
+    assert len(labels) > 0 and (labels >= 0).all()
