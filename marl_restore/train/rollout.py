@@ -148,8 +148,11 @@ class _RolloutActor:
     @property
     def uses_hindsight(self) -> bool:
         """A privileged expert (``hindsight``) is given the episode's truth: the episode loop calls
-        :meth:`see_scenario` after :meth:`reset`, as for the expert on its own."""
-        return bool(getattr(self.expert, "uses_hindsight", False))
+        :meth:`see_scenario` after :meth:`reset`, as for the expert on its own. Only in episodes
+        where the expert acts or labels: elsewhere its plan (an LP and a few private episodes) is
+        never read."""
+        needed = self.task.mode == "expert" or bool(self.task.label)
+        return needed and bool(getattr(self.expert, "uses_hindsight", False))
 
     def reset(self, env_info: dict, seed: int | None = None) -> None:
         self.index = {a: k for k, a in enumerate(env_info["agents"])}

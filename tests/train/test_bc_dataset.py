@@ -9,7 +9,7 @@ from marl_restore.models import RestorationPolicyNet
 from marl_restore.train.config import EXPERTS, TrainConfig
 from marl_restore.train.dataset import FORMAT, DatasetError, load_dataset, save_dataset
 from marl_restore.train.mappo import RunningMeanStd, build_batch, train
-from marl_restore.train.rollout import EpisodeTask, RolloutPool
+from marl_restore.train.rollout import EpisodeTask, RolloutPool, _RolloutActor
 
 from .test_mappo import _tiny
 
@@ -106,3 +106,9 @@ def test_the_hindsight_incumbent_is_a_privileged_expert(toy_feeder):
     assert played["metrics"]["ens_mwh"] == pytest.approx(alone["ens_mwh"], rel=1e-12)
     labels = np.concatenate([tr["expert"] for tr in learner["trajectories"]])
     assert len(labels) > 0 and (labels >= 0).all()
+    # where nothing reads the expert (validation, PPO without labels) it is not given the truth
+    expert = make_policy("hindsight")
+    for mode, label, wanted in (("greedy", False, False), ("sample", False, False), ("sample", True, True)):
+        actor = _RolloutActor(net, None, expert, EpisodeTask(toy_feeder, 2, "hurricane", 1, 1, mode=mode, label=label),
+                              1.0, 1.0)
+        assert actor.uses_hindsight is wanted
