@@ -137,6 +137,8 @@ class _RolloutActor:
         self.net, self.builder, self.expert, self.task = net, builder, expert, task
         self.temperature, self.reward_scale = temperature, reward_scale
         self.record = task.mode != "greedy"
+        #: the expert is read in this episode: it plays, or it labels the recorded decisions
+        self.reads_expert = task.mode == "expert" or (self.record and bool(task.label))
         self.gen = torch.Generator().manual_seed(int(task.sample_seed))
         K = task.n_crews
         self.h = net.initial_state(K)
@@ -151,8 +153,7 @@ class _RolloutActor:
         :meth:`see_scenario` after :meth:`reset`, as for the expert on its own. Only in episodes
         where the expert acts or labels: elsewhere its plan (an LP and a few private episodes) is
         never read."""
-        needed = self.task.mode == "expert" or bool(self.task.label)
-        return needed and bool(getattr(self.expert, "uses_hindsight", False))
+        return self.reads_expert and bool(getattr(self.expert, "uses_hindsight", False))
 
     def reset(self, env_info: dict, seed: int | None = None) -> None:
         self.index = {a: k for k, a in enumerate(env_info["agents"])}
@@ -208,7 +209,7 @@ class _RolloutActor:
             tr["value"].append(value)
             tr["h_in"].append(h_in.numpy().copy())
             tr["active"].append(bool(np.count_nonzero(obs["action_mask"]) > 1))
-            tr["expert"].append(a if mode == "expert" else int(self.expert.act(obs, agent)) if self.task.label else -1)
+            tr["expert"].append(a if mode == "expert" else int(self.expert.act(obs, agent)) if self.reads_expert else -1)
             self.pending[k] = True
         return a
 

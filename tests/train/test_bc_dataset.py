@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 import torch
 
+from marl_restore.envs.restore_env import env as make_env
 from marl_restore.models import RestorationPolicyNet
+from marl_restore.policies import make_policy, run_episode
 from marl_restore.train.config import EXPERTS, TrainConfig
 from marl_restore.train.dataset import FORMAT, DatasetError, load_dataset, save_dataset
 from marl_restore.train.mappo import RunningMeanStd, build_batch, train
@@ -90,9 +92,6 @@ def test_the_hindsight_incumbent_is_a_privileged_expert(toy_feeder):
     """``--expert hindsight``: the rollouts give the incumbent each episode's truth. Playing on its own
     it gets exactly the ENS it gets in evaluation, and it labels every decision the learner reaches
     (without the truth it could not act at all)."""
-    from marl_restore.envs.restore_env import env as make_env
-    from marl_restore.policies import make_policy, run_episode
-
     assert "hindsight" in EXPERTS
     cfg = TrainConfig(feeders=(toy_feeder,), crews=(2,), horizon_h=24.0, expert="hindsight").validate()
     torch.manual_seed(0)
