@@ -282,6 +282,7 @@ def add_bound_rows(df: pd.DataFrame) -> pd.DataFrame:
     if "bound_mwh" not in df.columns or not df["bound_mwh"].notna().any():
         return df
     hs = df[df["bound_mwh"].notna()]
+    hs = hs[hs["method"] == hs["method"].iloc[0]]  # one set of bound rows (hindsight and hindsight-milp share it)
     bound = dict(zip(hs["scenario"], hs["bound_mwh"]))
     rows = hs[list(KEY_COLUMNS)].copy()
     rows["method"] = BOUND_METHOD

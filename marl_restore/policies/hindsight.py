@@ -22,7 +22,9 @@ on the forest of faulted sections). A :class:`PlanFollower` plays that sequence:
 In hindsight the incumbent then plays, on a private copy of the env with the same scenario, the
 follower with two join rules and the heuristics ``switch-greedy``, ``greedy-value`` and
 ``travel-aware``, and keeps the schedule with the least ENS: never worse than a heuristic, and the
-sequence wherever it pays.
+sequence wherever it pays. ``hindsight-milp`` compares the rolling MILP (1 s cap) too, so it is
+never worse than the MILP either: the strongest teacher there is on feeders where the sequence
+followers lose to the MILP (ieee123).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from .episode import run_episode
 from .heuristics import SwitchGreedyPolicy, value_rate
 from .protocol import make_policy, register
 
-__all__ = ["HindsightPolicy", "PlanFollower"]
+__all__ = ["HindsightMilpPolicy", "HindsightPolicy", "PlanFollower"]
 
 _C, _K, _P = COLUMNS["component"], COLUMNS["crew"], COLUMNS["section"]
 _TYPES = _K.prefix("type_")
@@ -163,3 +165,13 @@ class HindsightPolicy:
         if self.policy is None:
             raise RuntimeError("the hindsight policy needs see_scenario(...) after reset (run it with run_episode)")
         return self.policy.act(observation, agent)
+
+
+@register("hindsight-milp")
+class HindsightMilpPolicy(HindsightPolicy):
+    """The hindsight incumbent that also plays the rolling MILP on its private env and keeps it on
+    the storms where it had the least ENS (a privileged expert for ``--expert hindsight-milp``)."""
+
+    def __init__(self, integer: bool = False, time_limit_s: float = 60.0, join_slacks=(3.0, 10.0),
+                 heuristics: tuple[str, ...] = HEURISTICS + ("milp",)):
+        super().__init__(integer, time_limit_s, join_slacks, heuristics)

@@ -19,7 +19,7 @@ CRITICS = ("central", "local")
 __all__ = ["TrainConfig", "EXPERTS"]
 
 #: the policies behaviour cloning can imitate: the heuristics and the rolling MILP
-EXPERTS = HEURISTIC_EXPERTS + ("milp", "hindsight")
+EXPERTS = HEURISTIC_EXPERTS + ("milp", "hindsight", "hindsight-milp")
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,8 @@ class TrainConfig:
             MILP at its default 1 s cap: it labels every decision the rollouts reach) or
             ``hindsight`` (the hindsight incumbent, a privileged expert: it is given each episode's
             true scenario, as in evaluation, and labels with its plan what the learner sees only
-            through observations).
+            through observations), or ``hindsight-milp`` (the same, comparing the rolling MILP as
+            well: never worse than the MILP on any storm).
         bc_aggregate: behaviour cloning fits the datasets of the last this many iterations together
             (DAgger's aggregation; 1: the current one only). Every iteration's labelled decisions
             are written to ``bc_data/iter_NNN.npz`` in the run folder and read back from there.

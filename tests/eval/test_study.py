@@ -93,3 +93,16 @@ def test_study_options_fail_with_one_line(tmp_path, args, msg):
     res = runner.invoke(app, ["eval", "--out", str(tmp_path / "o"), *args])
     assert res.exit_code != 0
     assert msg in res.output and "Traceback" not in res.output
+
+
+def test_one_set_of_bound_rows_with_both_hindsight_incumbents():
+    """``hindsight`` and ``hindsight-milp`` both carry the scenario's bound: it is written once, after the
+    first of them, and every row's gap is to it."""
+    rows = [{"method": m, "feeder": "ieee13", "n_crews": 3, "family": "hurricane", "seed": 10 + i, "scenario": i,
+             "fingerprint": f"f{i}", "ens_mwh": ens + i, "bound_mwh": 8.0 + i if m.startswith("hindsight") else np.nan}
+            for m, ens in (("milp", 12.0), ("hindsight", 10.0), ("hindsight-milp", 9.0)) for i in range(2)]
+    out = add_bound_rows(pd.DataFrame(rows))
+    assert list(dict.fromkeys(out["method"])) == ["milp", "hindsight", "hindsight-bound", "hindsight-milp"]
+    b = out[out["method"] == "hindsight-bound"]
+    assert list(b["ens_mwh"]) == [8.0, 9.0]
+    assert list(out.loc[out["method"] == "hindsight-milp", "gap_to_bound_mwh"]) == [1.0, 1.0]

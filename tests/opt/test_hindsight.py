@@ -162,3 +162,24 @@ def test_bound_below_every_method(feeder, K, n):
             assert bound - 1e-6 <= mip.bound_mwh <= ens["hindsight"] + 1e-9
         checked += bound > 0
     assert checked >= (4 if feeder == "ieee13" else 1)
+
+
+def test_hindsight_milp_is_never_worse_than_the_milp():
+    """``hindsight-milp`` plays the rolling MILP among its candidates: on every storm its ENS is the
+    least of them, the MILP's candidate is what the MILP gets on its own, and where a sequence
+    follower does better it keeps that one."""
+    K = 6
+    cfg = EnvConfig(feeder="ieee13", family="mixed", split="test", sim=replace(EnvConfig().sim, n_crews=K))
+    e = make_env(config=cfg)
+    strictly = 0
+    for seed, fam in scenario_list(EvalConfig(feeder="ieee13", n_crews=K, n_scenarios=3, seed_offset=7)):
+        opts = {"scenario_seed": seed, "family": fam}
+        inc = make_policy("hindsight-milp")
+        got = run_episode(e, inc, options=opts, seed=seed)["ens_mwh"]
+        milp = run_episode(e, make_policy("milp"), options=opts, seed=seed)["ens_mwh"]
+        assert set(inc.candidates) == {"sequence/join_slack=3", "sequence/join_slack=10", "switch-greedy",
+                                       "greedy-value", "travel-aware", "milp"}
+        assert inc.candidates["milp"] == pytest.approx(milp, rel=1e-9)
+        assert got == pytest.approx(min(inc.candidates.values()), abs=1e-9) and got <= milp + 1e-9
+        strictly += got < milp - 1e-6
+    assert strictly >= 1
