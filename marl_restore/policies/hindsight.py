@@ -23,8 +23,8 @@ In hindsight the incumbent then plays, on a private copy of the env with the sam
 follower with two join rules and the heuristics ``switch-greedy``, ``greedy-value`` and
 ``travel-aware``, and keeps the schedule with the least ENS: never worse than a heuristic, and the
 sequence wherever it pays. ``hindsight-milp`` compares the rolling MILP (1 s cap) too, so it is
-never worse than the MILP either: the strongest teacher there is on feeders where the sequence
-followers lose to the MILP (ieee123).
+never worse than the MILP either, also on feeders where the sequence followers lose to the MILP
+(ieee123).
 """
 
 from __future__ import annotations

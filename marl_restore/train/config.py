@@ -18,7 +18,7 @@ CRITICS = ("central", "local")
 
 __all__ = ["TrainConfig", "EXPERTS"]
 
-#: the policies behaviour cloning can imitate: the heuristics and the rolling MILP
+#: the policies behaviour cloning can imitate: the heuristics, the rolling MILP and the hindsight incumbents
 EXPERTS = HEURISTIC_EXPERTS + ("milp", "hindsight", "hindsight-milp")
 
 
@@ -77,7 +77,7 @@ class TrainConfig:
         temperature: softmax temperature of the behaviour policy during rollouts.
         expert: the policy imitated by the warm start (and logged as the expert action):
             ``switch-greedy`` (default), ``greedy-value``, ``travel-aware``, ``milp`` (the rolling
-            MILP at its default 1 s cap: it labels every decision the rollouts reach) or
+            MILP at its default 1 s cap: it labels every decision the rollouts reach),
             ``hindsight`` (the hindsight incumbent, a privileged expert: it is given each episode's
             true scenario, as in evaluation, and labels with its plan what the learner sees only
             through observations), or ``hindsight-milp`` (the same, comparing the rolling MILP as
