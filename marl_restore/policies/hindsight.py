@@ -119,12 +119,15 @@ class HindsightPolicy:
 
     uses_hindsight = True
 
+    #: the other schedules it compares in hindsight when ``heuristics`` is not given
+    default_heuristics: tuple[str, ...] = HEURISTICS
+
     def __init__(self, integer: bool = False, time_limit_s: float = 60.0, join_slacks=(3.0, 10.0),
-                 heuristics: tuple[str, ...] = HEURISTICS):
+                 heuristics: tuple[str, ...] | None = None):
         self.integer = integer
         self.time_limit_s = time_limit_s
         self.join_slacks = tuple(join_slacks)
-        self.heuristics = tuple(heuristics)
+        self.heuristics = tuple(self.default_heuristics if heuristics is None else heuristics)
         self.policy = None
         self.result = None
         self.chosen = None
@@ -172,6 +175,4 @@ class HindsightMilpPolicy(HindsightPolicy):
     """The hindsight incumbent that also plays the rolling MILP on its private env and keeps it on
     the storms where it had the least ENS (a privileged expert for ``--expert hindsight-milp``)."""
 
-    def __init__(self, integer: bool = False, time_limit_s: float = 60.0, join_slacks=(3.0, 10.0),
-                 heuristics: tuple[str, ...] = HEURISTICS + ("milp",)):
-        super().__init__(integer, time_limit_s, join_slacks, heuristics)
+    default_heuristics = HEURISTICS + ("milp",)
