@@ -443,7 +443,7 @@ def train(
     workers: int = typer.Option(2, min=0, help="rollout worker processes (0: in-process; --backend ray: Ray actors)"),
     episodes_per_update: int = typer.Option(8, min=1, help="episodes collected per update"),
     bc_warmstart_updates: int = typer.Option(0, min=0, help="behaviour-cloning iterations from --expert first"),
-    expert: str = typer.Option("switch-greedy", help="policy imitated by behaviour cloning: switch-greedy | greedy-value | travel-aware | milp | hindsight | hindsight-milp"),
+    expert: str = typer.Option("switch-greedy", help="policy imitated by behaviour cloning: switch-greedy | greedy-value | travel-aware | milp | hindsight | hindsight-milp | mappo | imitation | a checkpoint *.pt; or one per feeder, e.g. ieee13=a.pt,b.pt (b.pt on the other feeders)"),
     dagger: bool = typer.Option(False, help="behaviour-cloning iterations after the first let the learner act (DAgger)"),
     bc_aggregate: int = typer.Option(1, min=1, help="behaviour cloning fits the labelled decisions of the last N iterations (DAgger aggregation)"),
     lr: float = typer.Option(3e-4, help="Adam learning rate"),

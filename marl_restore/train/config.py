@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
 
 from ..envs.config import EnvConfig, RewardWeights
 from ..hazards.families import check_family
@@ -16,10 +17,33 @@ ENCODERS = ("gnn", "mlp")
 MEMORIES = ("gru", "none")
 CRITICS = ("central", "local")
 
-__all__ = ["TrainConfig", "EXPERTS"]
+__all__ = ["TrainConfig", "EXPERTS", "parse_expert"]
 
-#: the policies behaviour cloning can imitate: the heuristics, the rolling MILP and the hindsight incumbents
-EXPERTS = HEURISTIC_EXPERTS + ("milp", "hindsight", "hindsight-milp")
+#: the policies behaviour cloning can imitate by name: the heuristics, the rolling MILP, the hindsight
+#: incumbents and the shipped learned policies (``mappo``: the feeder's own checkpoint, else ``multi.pt``;
+#: ``imitation``: the shipped MILP clones). A checkpoint path (``*.pt``) is an expert too.
+EXPERTS = HEURISTIC_EXPERTS + ("milp", "hindsight", "hindsight-milp", "mappo", "imitation")
+
+
+def parse_expert(spec: str) -> dict:
+    """``--expert`` as ``{feeder or None: expert}``: comma-separated entries, each ``FEEDER=EXPERT``
+    (that training feeder's expert) or a bare ``EXPERT`` (the expert of every other feeder, key None).
+    An expert is a name in :data:`EXPERTS` or a checkpoint path ending in ``.pt``. Raises ValueError
+    (without the ``TrainConfig`` prefix) on a malformed spec."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError("must be an expert name, a checkpoint path or FEEDER=EXPERT entries")
+    out: dict = {}
+    for entry in (e.strip() for e in spec.split(",")):
+        feeder, _, name = entry.rpartition("=")
+        feeder, name = feeder.strip() or None, name.strip()
+        if not name or ("=" in entry and feeder is None):
+            raise ValueError(f"entry {entry!r} is empty: write EXPERT or FEEDER=EXPERT")
+        if feeder in out:
+            raise ValueError(f"{'the default expert' if feeder is None else repr(feeder)} is given twice")
+        if name not in EXPERTS and not name.endswith(".pt"):
+            raise ValueError(f"{name!r} is not an expert: choose one of {', '.join(EXPERTS)}, or a checkpoint *.pt")
+        out[feeder] = name
+    return out
 
 
 @dataclass(frozen=True)
@@ -80,8 +104,12 @@ class TrainConfig:
             MILP at its default 1 s cap: it labels every decision the rollouts reach),
             ``hindsight`` (the hindsight incumbent, a privileged expert: it is given each episode's
             true scenario, as in evaluation, and labels with its plan what the learner sees only
-            through observations), or ``hindsight-milp`` (the same, comparing the rolling MILP as
-            well: never worse than the MILP on any storm).
+            through observations), ``hindsight-milp`` (the same, comparing the rolling MILP as
+            well: never worse than the MILP on any storm), a trained policy (a checkpoint path
+            ``*.pt``, its greedy actions; ``mappo``: the shipped policy of each feeder, else
+            ``multi.pt``; ``imitation``: the shipped MILP clones), or one expert per training feeder
+            (policy distillation): ``"ieee13=a.pt,b.pt"`` is ``a.pt`` on ieee13 and ``b.pt`` on the
+            other feeders (see :func:`parse_expert`, :meth:`expert_for`).
         bc_aggregate: behaviour cloning fits the datasets of the last this many iterations together
             (DAgger's aggregation; 1: the current one only). Every iteration's labelled decisions
             are written to ``bc_data/iter_NNN.npz`` in the run folder and read back from there.
@@ -192,8 +220,19 @@ class TrainConfig:
             bad("workers", "must be >= 1 with backend 'ray' (the CPUs of the local Ray)")
         if not isinstance(self.dagger, bool):
             bad("dagger", "must be True or False")
-        if self.expert not in EXPERTS:
-            bad("expert", f"choose one of {', '.join(EXPERTS)}")
+        try:
+            experts = parse_expert(self.expert)
+        except ValueError as e:
+            bad("expert", str(e))
+        for f in experts:
+            if f is not None and f not in self.feeders:
+                bad("expert", f"{f!r} is not a training feeder (feeders: {', '.join(self.feeders)})")
+        if None not in experts and set(self.feeders) - set(experts):
+            bad("expert", f"no expert for feeder(s) {', '.join(sorted(set(self.feeders) - set(experts)))}: "
+                          "add FEEDER=EXPERT entries or a default EXPERT")
+        for name in set(experts.values()):
+            if name.endswith(".pt") and not Path(name).is_file():
+                bad("expert", f"checkpoint {name} does not exist")
         if self.conv not in ("sage", "gatv2"):
             bad("conv", "choose 'sage' or 'gatv2'")
         for name, allowed in (("encoder", ENCODERS), ("memory", MEMORIES), ("critic", CRITICS)):
@@ -234,6 +273,11 @@ class TrainConfig:
         """The environment of a training or validation episode on ``feeder`` with ``n_crews`` crews."""
         return EnvConfig(feeder=feeder, family="mixed", split="train", reward=self.reward,
                          sim=replace(SimConfig(), n_crews=int(n_crews), horizon_h=float(self.horizon_h)))
+
+    def expert_for(self, feeder: str) -> str:
+        """The expert of training feeder ``feeder`` (a name in :data:`EXPERTS` or a checkpoint path)."""
+        experts = parse_expert(self.expert)
+        return experts.get(feeder, experts.get(None))
 
     def resolved_eval_crews(self) -> tuple[int, ...]:
         if self.eval_crews:

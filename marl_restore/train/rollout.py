@@ -4,7 +4,7 @@ Each worker receives the current weights with every batch of tasks and plays
 ``TrainConfig.rollout_envs`` episodes at once in lockstep (:func:`~marl_restore.policies.run_episodes`):
 the pending decisions of all of them go through one batched forward of the network
 (:meth:`_RolloutActor.act_batch`). It keeps one environment and one expert heuristic
-(``TrainConfig.expert``) per environment configuration and lockstep slot. An episode's result does
+(``TrainConfig.expert_for`` its feeder) per environment configuration and lockstep slot. An episode's result does
 not depend on the episodes it shared the lockstep with: the network is row-stable on the batched
 path and every episode samples from its own generator (seeded by ``sample_seed``).
 
@@ -36,7 +36,7 @@ from ..workers import RayPool, WorkerPool
 from .config import TrainConfig
 
 __all__ = ["EpisodeTask", "RolloutPool", "sample_tasks", "eval_tasks", "play_episode", "play_episodes", "graph_edges_for",
-           "MODES"]
+           "MODES", "make_expert"]
 
 #: ``sample``: behaviour policy samples (PPO); ``greedy``: argmax, metrics only (evaluation);
 #: ``expert``: the expert heuristic acts (behaviour cloning).
@@ -107,13 +107,22 @@ _KEYS = ("obs", "action", "logp", "value", "h_in", "reward", "dt_h", "done", "ac
 def _slot(cfg: TrainConfig, feeder: str, K: int, slot: int = 0):
     """(env, graph builder, expert, env_info) of one environment configuration and lockstep slot."""
     env_cfg = cfg.env_config(feeder, K)
-    key = (env_cfg, cfg.expert, int(slot))
+    expert = cfg.expert_for(feeder)
+    key = (env_cfg, expert, int(slot))
     s = _SLOTS.get(key)
     if s is None:
         e = make_env(config=env_cfg)
         info = env_info(e)
-        s = _SLOTS[key] = (e, builder_for(info["graph_edges"], K), make_policy(cfg.expert), info)
+        s = _SLOTS[key] = (e, builder_for(info["graph_edges"], K), make_expert(expert), info)
     return s
+
+
+def make_expert(name: str):
+    """The expert policy ``name``: a checkpoint path (``*.pt``: its greedy actions, with its own GRU
+    memory of the crews' decisions) or a registered policy name."""
+    if name.endswith(".pt"):
+        return make_policy("mappo", checkpoint=name)
+    return make_policy(name)
 
 
 def _net(model_config: dict, state_dict: dict) -> RestorationPolicyNet:
