@@ -159,6 +159,8 @@ VALUE_CASES = {
     "train_crews_huge": (["train", "--crews", "1-1000000000", "--out", "runs/x"], ["--crews", "[1, 1000]"]),
     "train_crews_text": (["train", "--crews", "three", "--out", "runs/y"], ["--crews 'three'"]),
     "train_expert": (["train", "--expert", "oracle", "--out", "runs/z"], ["expert"]),
+    "train_expert_file": (["train", "--expert", "ieee13=teachers/missing.pt,milp", "--out", "runs/w"],
+                          ["expert", "checkpoint teachers/missing.pt does not exist"]),
     "checkpoint_wrong_method": (["simulate", "--policy", "greedy-value", "--checkpoint", "x.pt"], ["--checkpoint"]),
 }
 
