@@ -77,3 +77,10 @@ def test_expert_labels_only_when_asked(toy_feeder):
     exp = np.concatenate([t["expert"] for t in labelled["trajectories"]])
     assert (exp >= 0).all() and (np.concatenate([t["expert"] for t in unlabelled["trajectories"]]) == -1).all()
     assert labelled["metrics"] == unlabelled["metrics"]  # labelling does not change the episode
+
+
+def test_a_feeder_listed_twice_gets_twice_the_episodes():
+    """Feeders are drawn uniformly over the list's entries, so listing one twice weights it (2 in 3)."""
+    tasks = sample_tasks(TrainConfig(feeders=("a", "a", "b"), crews=(2,), episodes_per_update=3000), 1)
+    share = sum(t.feeder == "a" for t in tasks) / len(tasks)
+    assert abs(share - 2 / 3) < 4 * (2 / 9 / 3000) ** 0.5  # 4 binomial standard deviations
