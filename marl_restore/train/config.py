@@ -28,15 +28,20 @@ EXPERTS = HEURISTIC_EXPERTS + ("milp", "hindsight", "hindsight-milp", "mappo", "
 def parse_expert(spec: str) -> dict:
     """``--expert`` as ``{feeder or None: expert}``: comma-separated entries, each ``FEEDER=EXPERT``
     (that training feeder's expert) or a bare ``EXPERT`` (the expert of every other feeder, key None).
-    An expert is a name in :data:`EXPERTS` or a checkpoint path ending in ``.pt``. Raises ValueError
-    (without the ``TrainConfig`` prefix) on a malformed spec."""
+    An expert is a name in :data:`EXPERTS` or a checkpoint path ending in ``.pt``. An entry splits at
+    its first ``=``, so a checkpoint path may hold ``=`` after a feeder (``ieee13=runs/lr=3e-4/last.pt``);
+    an entry that is itself an existing checkpoint file is a default expert whatever it holds. Paths
+    cannot hold commas. Raises ValueError (without the ``TrainConfig`` prefix) on a malformed spec."""
     if not isinstance(spec, str) or not spec.strip():
         raise ValueError("must be an expert name, a checkpoint path or FEEDER=EXPERT entries")
     out: dict = {}
     for entry in (e.strip() for e in spec.split(",")):
-        feeder, _, name = entry.rpartition("=")
-        feeder, name = feeder.strip() or None, name.strip()
-        if not name or ("=" in entry and feeder is None):
+        if entry.endswith(".pt") and Path(entry).is_file():
+            feeder, sep, name = None, "", entry
+        else:
+            feeder, sep, name = entry.partition("=")
+            feeder, name = (feeder.strip() or None, name.strip()) if sep else (None, feeder.strip())
+        if not name or (sep and feeder is None):
             raise ValueError(f"entry {entry!r} is empty: write EXPERT or FEEDER=EXPERT")
         if feeder in out:
             raise ValueError(f"{'the default expert' if feeder is None else repr(feeder)} is given twice")

@@ -27,6 +27,7 @@ def test_the_expert_spec_parses():
     assert parse_expert("milp") == {None: "milp"}
     assert parse_expert(" ieee13 = a/b.pt , greedy-value") == {"ieee13": "a/b.pt", None: "greedy-value"}
     assert parse_expert("x=mappo,y=imitation") == {"x": "mappo", "y": "imitation"}
+    assert parse_expert("ieee13=runs/lr=3e-4/last.pt,milp") == {"ieee13": "runs/lr=3e-4/last.pt", None: "milp"}
     cfg = TrainConfig(feeders=("ieee13", "ieee123"), expert="ieee13=travel-aware,milp").validate()
     assert cfg.expert_for("ieee13") == "travel-aware" and cfg.expert_for("ieee123") == "milp"
 
@@ -67,6 +68,17 @@ def test_a_checkpoint_expert_plays_as_its_policy_does(toy_feeder, teacher):
     assert sum(len(x) for x in labels) > 0 and all((x >= 0).all() for x in labels)
     # a learner that is not the teacher disagrees with it somewhere
     assert any((tr["expert"] != tr["action"]).any() for tr in dagger["trajectories"])
+
+
+def test_a_checkpoint_path_with_an_equals_sign_is_one_expert(tmp_path, teacher):
+    """A checkpoint whose path holds ``=`` (a sweep folder) is a default expert, not FEEDER=EXPERT."""
+    odd = tmp_path / "lr=3e-4" / "last.pt"
+    odd.parent.mkdir()
+    odd.write_bytes(open(teacher, "rb").read())
+    assert parse_expert(str(odd)) == {None: str(odd)}
+    assert parse_expert(f"ieee13={odd},milp") == {"ieee13": str(odd), None: "milp"}
+    cfg = TrainConfig(feeders=("ieee13", "ieee123"), expert=str(odd)).validate()
+    assert cfg.expert_for("ieee123") == str(odd)
 
 
 def test_one_expert_per_training_feeder(toy_feeder, teacher, tmp_path):
