@@ -164,10 +164,18 @@ def test_bound_below_every_method(feeder, K, n):
     assert checked >= (4 if feeder == "ieee13" else 1)
 
 
-def test_hindsight_milp_is_never_worse_than_the_milp():
+def test_hindsight_milp_is_never_worse_than_the_milp(monkeypatch):
     """``hindsight-milp`` plays the rolling MILP among its candidates: on every storm its ENS is the
     least of them, the MILP's candidate is what the MILP gets on its own, and where a sequence
-    follower does better it keeps that one."""
+    follower does better it keeps that one. The MILP's 1 s cap makes its schedule depend on the
+    machine's load where a replan reaches it, so both MILPs here get a cap that no replan reaches
+    (HiGHS is otherwise deterministic: one thread, fixed seed)."""
+    import marl_restore.policies.hindsight as hs
+
+    def uncapped(name, **kw):
+        return make_policy(name, **({"time_limit_s": 60.0} if name == "milp" else {}), **kw)
+
+    monkeypatch.setattr(hs, "make_policy", uncapped)
     K = 6
     cfg = EnvConfig(feeder="ieee13", family="mixed", split="test", sim=replace(EnvConfig().sim, n_crews=K))
     e = make_env(config=cfg)
@@ -176,7 +184,7 @@ def test_hindsight_milp_is_never_worse_than_the_milp():
         opts = {"scenario_seed": seed, "family": fam}
         inc = make_policy("hindsight-milp")
         got = run_episode(e, inc, options=opts, seed=seed)["ens_mwh"]
-        milp = run_episode(e, make_policy("milp"), options=opts, seed=seed)["ens_mwh"]
+        milp = run_episode(e, make_policy("milp", time_limit_s=60.0), options=opts, seed=seed)["ens_mwh"]
         assert set(inc.candidates) == {"sequence/join_slack=3", "sequence/join_slack=10", "switch-greedy",
                                        "greedy-value", "travel-aware", "milp"}
         assert inc.candidates["milp"] == pytest.approx(milp, rel=1e-9)
