@@ -145,7 +145,7 @@ def test_bound_below_every_method(feeder, K, n):
     cfg = EnvConfig(feeder=feeder, family="mixed", split="test", sim=replace(EnvConfig().sim, n_crews=K))
     e = make_env(config=cfg)
     u = e.unwrapped
-    checked = 0
+    checked = mip_solved = 0
     for seed, fam in scenario_list(EvalConfig(feeder=feeder, n_crews=K, n_scenarios=n, seed_offset=7)):
         inc = make_policy("hindsight")
         m_inc = run_episode(e, inc, options={"scenario_seed": seed, "family": fam}, seed=seed)
@@ -158,10 +158,17 @@ def test_bound_below_every_method(feeder, K, n):
         assert ens["hindsight"] <= min(ens[m] for m in ("greedy-value", "travel-aware", "switch-greedy")) + 1e-9
         assert ens["hindsight"] == pytest.approx(inc.candidates[inc.chosen], abs=1e-9)  # what it chose, it got
         if feeder == "ieee13" and u.scenario.n_damaged:
-            mip = hindsight_bound(u.feeder, u.sim.config, u.scenario, integer=True, time_limit_s=1.0)  # valid at any stop
-            assert bound - 1e-6 <= mip.bound_mwh <= ens["hindsight"] + 1e-9
+            # the MIP's dual bound is valid at any stop; it is at least the LP's once HiGHS has solved the
+            # root, which a loaded machine may not reach within the cap, so that side is checked where it
+            # finished (4 of the 6 damaged storms take under 0.5 s, the other 2 stop at the cap)
+            mip = hindsight_bound(u.feeder, u.sim.config, u.scenario, integer=True, time_limit_s=1.0)
+            assert mip.bound_mwh <= ens["hindsight"] + 1e-9
+            if mip.status == "Optimal":
+                assert bound - 1e-6 <= mip.bound_mwh
+                mip_solved += 1
         checked += bound > 0
     assert checked >= (4 if feeder == "ieee13" else 1)
+    assert mip_solved >= (1 if feeder == "ieee13" else 0)
 
 
 def test_hindsight_milp_is_never_worse_than_the_milp(monkeypatch):
