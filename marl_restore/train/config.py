@@ -36,11 +36,9 @@ def parse_expert(spec: str) -> dict:
         raise ValueError("must be an expert name, a checkpoint path or FEEDER=EXPERT entries")
     out: dict = {}
     for entry in (e.strip() for e in spec.split(",")):
-        if entry.endswith(".pt") and Path(entry).is_file():
-            feeder, sep, name = None, "", entry
-        else:
-            feeder, sep, name = entry.partition("=")
-            feeder, name = (feeder.strip() or None, name.strip()) if sep else (None, feeder.strip())
+        whole = "=" not in entry or (entry.endswith(".pt") and Path(entry).is_file())
+        feeder, sep, name = ("", "", entry) if whole else entry.partition("=")
+        feeder, name = feeder.strip() or None, name.strip()
         if not name or (sep and feeder is None):
             raise ValueError(f"entry {entry!r} is empty: write EXPERT or FEEDER=EXPERT")
         if feeder in out:
