@@ -446,6 +446,8 @@ def train(
     expert: str = typer.Option("switch-greedy", help="policy imitated by behaviour cloning: switch-greedy | greedy-value | travel-aware | milp | hindsight | hindsight-milp | mappo | imitation | a checkpoint *.pt; or one per feeder, e.g. ieee13=a.pt,b.pt (b.pt on the other feeders)"),
     dagger: bool = typer.Option(False, help="behaviour-cloning iterations after the first let the learner act (DAgger)"),
     bc_aggregate: int = typer.Option(1, min=1, help="behaviour cloning fits the labelled decisions of the last N iterations (DAgger aggregation)"),
+    soft_labels: float = typer.Option(0.0, min=0.0, help="behaviour cloning fits a trained expert's action distribution "
+                                                     "at this softmax temperature (soft targets; 0: its action only)"),
     lr: float = typer.Option(3e-4, help="Adam learning rate"),
     entropy_coef: float = typer.Option(0.01, min=0.0, help="entropy bonus at the first update (decays to a tenth)"),
     value_coef: float = typer.Option(0.5, min=0.0, help="weight of the value loss (lower it when fine-tuning on a feeder with other returns)"),
@@ -486,7 +488,7 @@ def train(
                          workers=workers, episodes_per_update=episodes_per_update, seed=seed,
                          bc_warmstart_updates=bc_warmstart_updates, curriculum=curriculum, eval_every=eval_every,
                          eval_scenarios=eval_scenarios, horizon_h=horizon_h, expert=expert, dagger=dagger, lr=lr,
-                         bc_aggregate=bc_aggregate, temperature=temperature,
+                         bc_aggregate=bc_aggregate, soft_labels=soft_labels, temperature=temperature,
                          entropy_coef_start=entropy_coef, entropy_coef_end=entropy_coef / 10.0,
                          value_coef=value_coef, reward=reward, encoder=encoder, memory=memory, critic=critic,
                          rollout_envs=rollout_envs, torch_threads=torch_threads, device=device,

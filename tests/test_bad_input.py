@@ -161,6 +161,7 @@ VALUE_CASES = {
     "train_expert": (["train", "--expert", "oracle", "--out", "runs/z"], ["expert"]),
     "train_expert_file": (["train", "--expert", "ieee13=teachers/missing.pt,milp", "--out", "runs/w"],
                           ["expert", "checkpoint teachers/missing.pt does not exist"]),
+    "train_soft_labels": (["train", "--soft-labels", "-0.5", "--out", "runs/v"], ["--soft-labels"]),
     "checkpoint_wrong_method": (["simulate", "--policy", "greedy-value", "--checkpoint", "x.pt"], ["--checkpoint"]),
 }
 

@@ -121,6 +121,7 @@ def test_cli_defaults_are_the_config_defaults():
         "train": {"feeder": ",".join(tr.feeders), "crews": format_crews(tr.crews), "family": tr.family,
                   "updates": tr.updates, "workers": tr.workers, "episodes_per_update": tr.episodes_per_update,
                   "bc_warmstart_updates": tr.bc_warmstart_updates, "expert": tr.expert, "dagger": tr.dagger,
+                  "bc_aggregate": tr.bc_aggregate, "soft_labels": tr.soft_labels,
                   "lr": tr.lr, "temperature": tr.temperature, "entropy_coef": tr.entropy_coef_start, "value_coef": tr.value_coef,
                   "curriculum": tr.curriculum, "eval_every": tr.eval_every, "eval_scenarios": tr.eval_scenarios,
                   "seed": tr.seed, "horizon_h": tr.horizon_h, "rollout_envs": tr.rollout_envs,

@@ -201,11 +201,15 @@ class LearnedPolicy:
             p._last = f
         return [p.act(o, a) for p, o, a in zip(policies, observations, agents)]
 
+    def action_probs(self, observation: dict, agent: str) -> np.ndarray:
+        """The (n_actions,) masked softmax at ``temperature`` of this decision (no critic value)."""
+        return self._forward(observation, agent).probs.numpy()
+
     def explain(self, observation: dict, agent: str) -> dict:
         """``{"probs": (n_actions,) float array, "value": float}`` (value in reward units)."""
         f = self._forward(observation, agent)
         value = (float(f.values[f.row]) * self.value_std + self.value_mean) / self.reward_scale
-        return {"probs": f.probs.numpy().astype(np.float64), "value": value}
+        return {"probs": self.action_probs(observation, agent).astype(np.float64), "value": value}
 
     def act(self, observation: dict, agent: str) -> int:
         f = self._forward(observation, agent)

@@ -65,6 +65,9 @@ class RolloutBatch:
     returns: torch.Tensor  # unnormalised (reward-scaled) returns
     values_real: np.ndarray
     chunks: list
+    #: (n, A_max) the expert's action distribution per decision, zero-padded past each group's
+    #: action count (soft targets); None unless every trajectory carries ``expert_probs``
+    expert_probs: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.group.shape[0])
@@ -73,7 +76,9 @@ class RolloutBatch:
         """The per-decision tensors on ``device`` (observation blocks stay in host memory)."""
         mv = {k: getattr(self, k).to(device) for k in ("actions", "expert", "old_logp", "old_value", "h_in", "active",
                                                        "advantages", "returns")}
-        return RolloutBatch(self.groups, self.group, self.row, values_real=self.values_real, chunks=self.chunks, **mv)
+        probs = None if self.expert_probs is None else self.expert_probs.to(device)
+        return RolloutBatch(self.groups, self.group, self.row, values_real=self.values_real, chunks=self.chunks,
+                            expert_probs=probs, **mv)
 
 
 def build_batch(results: list[dict], cfg, vnorm, graph_edges) -> RolloutBatch:
@@ -89,7 +94,7 @@ def build_batch(results: list[dict], cfg, vnorm, graph_edges) -> RolloutBatch:
     parts: list[dict] = []
     group, row, chunks = [], [], []
     cols = {k: [] for k in ("action", "expert", "logp", "value", "h_in", "active")}
-    advs, rets, vreal = [], [], []
+    advs, rets, vreal, soft = [], [], [], []
     n = 0
     for res in results:
         for tr in res["trajectories"]:
@@ -111,6 +116,7 @@ def build_batch(results: list[dict], cfg, vnorm, graph_edges) -> RolloutBatch:
             advs.append(adv), rets.append(ret), vreal.append(v)
             for k in cols:
                 cols[k].append(tr[k])
+            soft.append(tr.get("expert_probs"))
             chunks.extend(np.arange(n + s, n + min(s + cfg.chunk_len, T)) for s in range(0, T, cfg.chunk_len))
             n += T
     groups = [DecisionGroup(builder_for(graph_edges(*p["key"]), p["key"][1]),
@@ -118,6 +124,13 @@ def build_batch(results: list[dict], cfg, vnorm, graph_edges) -> RolloutBatch:
               for p in parts]
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in cols.items()}
     G = int(cat["h_in"].shape[-1]) if n else 0
+    probs = None
+    if soft and all(p is not None for p in soft):
+        probs = torch.zeros(n, max(p.shape[1] for p in soft))
+        start = 0
+        for p in soft:
+            probs[start:start + len(p), :p.shape[1]] = torch.as_tensor(p, dtype=torch.float32)
+            start += len(p)
     return RolloutBatch(
         groups=groups, group=np.concatenate(group) if group else np.zeros(0, np.int64),
         row=np.concatenate(row) if row else np.zeros(0, np.int64),
@@ -128,7 +141,7 @@ def build_batch(results: list[dict], cfg, vnorm, graph_edges) -> RolloutBatch:
         active=torch.as_tensor(cat["active"], dtype=torch.bool),
         advantages=torch.as_tensor(np.concatenate(advs) if advs else np.zeros(0), dtype=torch.float32),
         returns=torch.as_tensor(np.concatenate(rets) if rets else np.zeros(0), dtype=torch.float32),
-        values_real=np.concatenate(vreal) if vreal else np.zeros(0), chunks=chunks)
+        values_real=np.concatenate(vreal) if vreal else np.zeros(0), chunks=chunks, expert_probs=probs)
 
 
 def _graphs_per_pass(grp: DecisionGroup, net: RestorationPolicyNet) -> int:
@@ -139,12 +152,14 @@ def _graphs_per_pass(grp: DecisionGroup, net: RestorationPolicyNet) -> int:
 
 
 def evaluate_chunks(net: RestorationPolicyNet, batch: RolloutBatch, chunk_ids, actions: torch.Tensor,
-                    temperature: float = 1.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+                    temperature: float = 1.0, targets: torch.Tensor | None = None) -> tuple[torch.Tensor, ...]:
     """Re-run the policy over chunks from their stored start states (encode once, scan the GRU, heads once).
 
     Returns decision indices (N,) and their log-probs, entropies and (normalised) values (N,); the
     same numbers (to float tolerance) as stepping through each chunk one decision at a time.
-    ``actions`` (all decisions) and ``batch`` may live on the network's device.
+    ``actions`` (all decisions) and ``batch`` may live on the network's device. With ``targets``
+    ((n, A_max) distributions over all decisions, zero-padded, e.g. ``batch.expert_probs``) a fifth
+    tensor (N,) follows: ``sum_a targets(a) log p(a)``, the negative cross-entropy of each target.
     """
     device = batch.h_in.device
     chunks = [batch.chunks[c] for c in chunk_ids]
@@ -178,13 +193,18 @@ def evaluate_chunks(net: RestorationPolicyNet, batch: RolloutBatch, chunk_ids, a
         hs.append(h)
     H = torch.stack(hs).reshape(T * C, -1)
     # 3. the heads, once per group
-    logp, ent, val = [], [], []
+    logp, ent, val, tll = [], [], [], []
     for sel, enc in zip(order, encs):
         new_h = H[torch.as_tensor(pos[sel], device=device)]
         logits, value = net.decode(enc, new_h)
         dist = masked_distribution(logits, enc.mask, temperature)
-        logp.append(dist.log_prob(actions[torch.as_tensor(dec[sel], device=device)]))
+        rows = torch.as_tensor(dec[sel], device=device)
+        logp.append(dist.log_prob(actions[rows]))
         ent.append(dist.entropy())
         val.append(value)
+        if targets is not None:
+            p = targets[rows, :logits.shape[1]]
+            tll.append(torch.where(p > 0, p * dist.logits, torch.zeros_like(p)).sum(-1))
     idx = torch.as_tensor(dec[order_all], device=device)
-    return idx, torch.cat(logp), torch.cat(ent), torch.cat(val)
+    out = (idx, torch.cat(logp), torch.cat(ent), torch.cat(val))
+    return out + (torch.cat(tll),) if targets is not None else out

@@ -113,6 +113,13 @@ class TrainConfig:
             ``multi.pt``; ``imitation``: the shipped MILP clones), or one expert per training feeder
             (policy distillation): ``"ieee13=a.pt,b.pt"`` is ``a.pt`` on ieee13 and ``b.pt`` on the
             other feeders (see :func:`parse_expert`, :meth:`expert_for`).
+        soft_labels: 0 (default): behaviour cloning fits the expert's action (cross-entropy of a
+            hard label). ``T > 0``: it fits the expert's whole action distribution at softmax
+            temperature ``T`` (policy distillation with soft targets, the cross-entropy
+            ``-sum_a p_expert(a) log p_learner(a)``): a trained expert (a checkpoint, ``mappo``,
+            ``imitation``) gives its masked softmax of ``logits / T``, any other expert a one-hot
+            of its action (so its loss is the hard one). The label (and the accuracy) stay the
+            expert's action.
         bc_aggregate: behaviour cloning fits the datasets of the last this many iterations together
             (DAgger's aggregation; 1: the current one only). Every iteration's labelled decisions
             are written to ``bc_data/iter_NNN.npz`` in the run folder and read back from there.
@@ -169,6 +176,7 @@ class TrainConfig:
     expert: str = "switch-greedy"
     dagger: bool = False
     bc_aggregate: int = 1
+    soft_labels: float = 0.0
     torch_threads: int = 1
     device: str = "cpu"
     backend: str = "local"
@@ -205,6 +213,9 @@ class TrainConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
                 bad(name, "must be a positive number")
+        v = self.soft_labels
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not 0 <= v < float("inf"):
+            bad("soft_labels", "must be 0 (hard labels) or a positive softmax temperature")
         for name in ("gamma", "gae_lambda"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not 0 < v <= 1:

@@ -3,7 +3,8 @@
 An iteration's rollouts (:func:`~marl_restore.train.rollout.sample_tasks` results with their
 trajectories) are written as one compressed ``.npz`` of plain arrays (no pickles: it is read with
 ``allow_pickle=False``): per trajectory ``t{i}/{key}`` for every array of the trajectory and
-``t{i}/blocks/{block}`` for its stacked observation blocks, plus a JSON header with the
+``t{i}/blocks/{block}`` for its stacked observation blocks (``t{i}/expert_probs`` where the
+trajectory has soft targets), plus a JSON header with the
 trajectories' feeder, crew count and agent and the episodes' metrics. Reading it back gives the
 same results structure, so :func:`~marl_restore.train.batch.build_batch` takes either.
 
@@ -26,6 +27,8 @@ __all__ = ["save_dataset", "load_dataset", "DatasetError", "FORMAT"]
 #: format tag and version of the header
 FORMAT = "marl_restore.bc_dataset/1"
 _ARRAYS = ("action", "logp", "value", "h_in", "reward", "dt_h", "done", "active", "expert")
+#: arrays a trajectory may carry (``expert_probs``: the soft targets of ``TrainConfig.soft_labels``)
+_OPTIONAL = ("expert_probs",)
 
 
 class DatasetError(ValueError):
@@ -44,7 +47,7 @@ def save_dataset(results: list[dict], path: str | Path) -> Path:
             i = len(trajs)
             trajs.append({"episode": e, "feeder": str(tr["feeder"]), "n_crews": int(tr["n_crews"]),
                           "agent": int(tr["agent"]), "blocks": sorted(tr["blocks"])})
-            for k in _ARRAYS:
+            for k in _ARRAYS + tuple(k for k in _OPTIONAL if k in tr):
                 arrays[f"t{i}/{k}"] = np.asarray(tr[k])
             for b, v in tr["blocks"].items():
                 arrays[f"t{i}/blocks/{b}"] = np.asarray(v)
@@ -71,6 +74,9 @@ def load_dataset(path: str | Path) -> list[dict]:
                       "blocks": {b: z[f"t{i}/blocks/{b}"] for b in t["blocks"]}}
                 for k in _ARRAYS:
                     tr[k] = z[f"t{i}/{k}"]
+                for k in _OPTIONAL:
+                    if f"t{i}/{k}" in z.files:
+                        tr[k] = z[f"t{i}/{k}"]
                 out[int(t["episode"])]["trajectories"].append(tr)
     except DatasetError:
         raise

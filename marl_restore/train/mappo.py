@@ -87,7 +87,8 @@ def build_batch(results: list[dict], cfg: TrainConfig, vnorm: RunningMeanStd) ->
 def ppo_update(net, optimizer, batch: RolloutBatch, cfg: TrainConfig, vnorm: RunningMeanStd, ent_coef: float,
                rng: np.random.Generator, bc: bool = False) -> dict:
     """``epochs`` passes of minibatches of chunks. With ``bc`` the policy loss is the
-    cross-entropy of the expert's actions (behaviour cloning) instead of the PPO objective.
+    cross-entropy of the expert's actions (behaviour cloning; of its action distributions where
+    the batch has soft targets, ``batch.expert_probs``) instead of the PPO objective.
     Runs on the device of ``net``'s parameters."""
     device = next(net.parameters()).device
     targets = torch.as_tensor(vnorm.normalize(batch.returns.numpy().astype(np.float64)), dtype=torch.float32,
@@ -101,12 +102,14 @@ def ppo_update(net, optimizer, batch: RolloutBatch, cfg: TrainConfig, vnorm: Run
         order = rng.permutation(len(batch.chunks))
         for s in range(0, len(order), chunks_per_mb):
             # PPO's ratio is against the behaviour policy, which sampled at cfg.temperature; cloning fits the logits
-            idx, logp, ent, v = evaluate_chunks(net, batch, order[s:s + chunks_per_mb], actions,
-                                                1.0 if bc else cfg.temperature)
+            soft = bc and batch.expert_probs is not None
+            idx, logp, ent, v, *tll = evaluate_chunks(net, batch, order[s:s + chunks_per_mb], actions,
+                                                      1.0 if bc else cfg.temperature,
+                                                      batch.expert_probs if soft else None)
             act = batch.active[idx].float()
             n_act = act.sum().clamp(min=1.0)
-            if bc:
-                pg_loss = -(logp * act).sum() / n_act
+            if bc:  # the cross-entropy of the expert's action, or of its distribution (soft targets)
+                pg_loss = -((tll[0] if soft else logp) * act).sum() / n_act
                 with torch.no_grad():
                     approx_kl = clip_frac = torch.tensor(0.0, device=device)
             else:

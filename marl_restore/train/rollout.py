@@ -12,7 +12,9 @@ An episode yields one trajectory per crew, at that crew's decision epochs: the o
 stacked over its decisions (``blocks``, see :data:`.batch.BLOCK_KEYS`), action, log-prob, value,
 GRU state ``h_in``, the team reward accrued until the crew's next decision (AEC ``last()`` at its
 next turn, or the episode's final accumulation), ``dt_h`` to that decision, ``done``, ``active``
-(0 where the mask allowed only HOLD) and the expert's action (when the task asks for labels).
+(0 where the mask allowed only HOLD) and the expert's action (when the task asks for labels), with
+``expert_probs``, the expert's action distribution (T, n_actions), when ``TrainConfig.soft_labels``
+asks for soft targets.
 
 Episodes end at termination or at the horizon; both count as ``done`` (the objective is
 finite-horizon, so the horizon is not bootstrapped).
@@ -31,7 +33,7 @@ from ..models.actor import masked_distribution
 from ..models.graph import builder_for, stack_observations
 from ..models.policy_net import RestorationPolicyNet
 from ..policies import EpisodeJob, env_info, make_policy, run_episodes
-from ..policies.learned import forward_groups
+from ..policies.learned import LearnedPolicy, forward_groups
 from ..workers import RayPool, WorkerPool
 from .config import TrainConfig
 
@@ -101,28 +103,41 @@ def eval_tasks(cfg) -> list[EpisodeTask]:
 # ---------------------------------------------------------------------------------------------- worker
 _SLOTS: dict = {}
 _NET: dict = {}
-_KEYS = ("obs", "action", "logp", "value", "h_in", "reward", "dt_h", "done", "active", "expert")
+_KEYS = ("obs", "action", "logp", "value", "h_in", "reward", "dt_h", "done", "active", "expert", "expert_probs")
 
 
 def _slot(cfg: TrainConfig, feeder: str, K: int, slot: int = 0):
     """(env, graph builder, expert, env_info) of one environment configuration and lockstep slot."""
     env_cfg = cfg.env_config(feeder, K)
     expert = cfg.expert_for(feeder)
-    key = (env_cfg, expert, int(slot))
+    key = (env_cfg, expert, cfg.soft_labels, int(slot))
     s = _SLOTS.get(key)
     if s is None:
         e = make_env(config=env_cfg)
         info = env_info(e)
-        s = _SLOTS[key] = (e, builder_for(info["graph_edges"], K), make_expert(expert), info)
+        s = _SLOTS[key] = (e, builder_for(info["graph_edges"], K), make_expert(expert, cfg.soft_labels or 1.0), info)
     return s
 
 
-def make_expert(name: str):
+def make_expert(name: str, temperature: float = 1.0):
     """The expert policy ``name``: a checkpoint path (``*.pt``: its greedy actions, with its own GRU
-    memory of the crews' decisions) or a registered policy name."""
+    memory of the crews' decisions) or a registered policy name. A trained expert's
+    ``action_probs`` (soft targets) are its softmax at ``temperature``; its actions stay greedy."""
     if name.endswith(".pt"):
-        return make_policy("mappo", checkpoint=name)
-    return make_policy(name)
+        return make_policy("mappo", checkpoint=name, temperature=temperature)
+    policy = make_policy(name)
+    if isinstance(policy, LearnedPolicy):
+        policy.temperature = float(temperature)
+    return policy
+
+
+def _soft_target(expert, obs: dict, agent: str, action: int) -> np.ndarray:
+    """The expert's action distribution at a decision: a trained expert's softmax, else a one-hot."""
+    if isinstance(expert, LearnedPolicy):
+        return np.asarray(expert.action_probs(obs, agent), np.float32)
+    p = np.zeros(len(obs["action_mask"]), np.float32)
+    p[action] = 1.0
+    return p
 
 
 def _net(model_config: dict, state_dict: dict) -> RestorationPolicyNet:
@@ -142,12 +157,14 @@ class _RolloutActor:
     name = "rollout"
 
     def __init__(self, net: RestorationPolicyNet, builder, expert, task: "EpisodeTask",
-                 temperature: float, reward_scale: float):
+                 temperature: float, reward_scale: float, soft: bool = False):
         self.net, self.builder, self.expert, self.task = net, builder, expert, task
         self.temperature, self.reward_scale = temperature, reward_scale
         self.record = task.mode != "greedy"
         #: the expert is read in this episode: it plays, or it labels the recorded decisions
         self.reads_expert = task.mode == "expert" or (self.record and bool(task.label))
+        #: record the expert's action distribution too (soft targets)
+        self.soft = bool(soft) and self.record and self.reads_expert
         self.gen = torch.Generator().manual_seed(int(task.sample_seed))
         K = task.n_crews
         self.h = net.initial_state(K)
@@ -218,7 +235,10 @@ class _RolloutActor:
             tr["value"].append(value)
             tr["h_in"].append(h_in.numpy().copy())
             tr["active"].append(bool(np.count_nonzero(obs["action_mask"]) > 1))
-            tr["expert"].append(a if mode == "expert" else int(self.expert.act(obs, agent)) if self.reads_expert else -1)
+            label = a if mode == "expert" else int(self.expert.act(obs, agent)) if self.reads_expert else -1
+            tr["expert"].append(label)
+            if self.soft:
+                tr["expert_probs"].append(_soft_target(self.expert, obs, agent, label))
             self.pending[k] = True
         return a
 
@@ -244,6 +264,8 @@ class _RolloutActor:
                 "reward": np.asarray(tr["reward"], np.float32), "dt_h": np.asarray(tr["dt_h"], np.float32),
                 "done": np.asarray(tr["done"], np.float32), "active": np.asarray(tr["active"], bool),
                 "expert": np.asarray(tr["expert"], np.int64)})
+            if self.soft:
+                out[-1]["expert_probs"] = np.stack(tr["expert_probs"])
             tr["obs"] = []  # the blocks hold them now
         return out
 
@@ -263,7 +285,7 @@ def play_episodes(net: RestorationPolicyNet, tasks: list[EpisodeTask], cfg: Trai
     jobs, actors = [], []
     for task in tasks:
         builder, expert = _slot(cfg, task.feeder, task.n_crews)[1:3]
-        actor = _RolloutActor(net, builder, expert, task, cfg.temperature, cfg.reward_scale)
+        actor = _RolloutActor(net, builder, expert, task, cfg.temperature, cfg.reward_scale, cfg.soft_labels > 0)
         actors.append(actor)
         jobs.append(EpisodeJob(task, actor, options={"scenario_seed": task.scenario_seed, "family": task.family},
                                seed=task.scenario_seed, on_turn=actor.on_turn))
