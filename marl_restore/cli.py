@@ -84,6 +84,9 @@ def generate_feeder_cmd(
     seed: int = typer.Option(0, min=0, help="the feeder's seed (the same seed writes the same files)"),
     trunk_km: Optional[float] = typer.Option(None, help="trunk length (default: drawn, 3-8 km)"),
     laterals: Optional[int] = typer.Option(None, help="number of laterals (default: drawn, 4-12)"),
+    ties: Optional[int] = typer.Option(None, help="normally open ties (default: drawn, 1-2)"),
+    switch_spacing_km: Optional[float] = typer.Option(
+        None, help="about one trunk sectionalizing switch per this many km (default 2; smaller: more switches)"),
 ) -> None:
     """Write a procedural radial feeder (trunk, laterals, protection, ties) as a feeder folder."""
     from .grid import load_feeder
@@ -91,12 +94,13 @@ def generate_feeder_cmd(
 
     _writable_dir(out, "--out")
     try:
-        folder = generate_feeder(out, seed, trunk_km=trunk_km, n_laterals=laterals)
+        folder = generate_feeder(out, seed, trunk_km=trunk_km, n_laterals=laterals, n_ties=ties,
+                                 switch_spacing_km=switch_spacing_km)
         f = load_feeder(folder)
     except ValueError as exc:
         fail(str(exc))
     console.print(f"{f.name}: {f.n_buses} buses, {f.components.n} components, {f.topology.n_sections} sections, "
-                  f"{f.topology.load_kw.sum():.0f} kW; written to {folder}")
+                  f"{len(f.topology.switch_comp)} switches, {f.topology.load_kw.sum():.0f} kW; written to {folder}")
 
 
 @app.command("plot-training")

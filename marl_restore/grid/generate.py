@@ -31,7 +31,7 @@ import numpy as np
 
 __all__ = ["generate_feeder", "GENERATOR_DEFAULTS"]
 
-GENERATOR_DEFAULTS = {"trunk_km": (3.0, 8.0), "n_laterals": (4, 12), "base_kv_ll": 12.47}
+GENERATOR_DEFAULTS = {"trunk_km": (3.0, 8.0), "n_laterals": (4, 12), "base_kv_ll": 12.47, "switch_spacing_km": 2.0}
 _FACILITIES = ("clinic", "shelter", "water")
 
 
@@ -41,11 +41,15 @@ def _check(name: str, lo, hi, v) -> None:
 
 
 def generate_feeder(folder: str | Path, seed: int, trunk_km: float | None = None, n_laterals: int | None = None,
-                    n_ties: int | None = None, name: str | None = None) -> Path:
+                    n_ties: int | None = None, name: str | None = None,
+                    switch_spacing_km: float | None = None) -> Path:
     """Write a random radial feeder to ``folder`` (created) and return the folder.
 
     ``trunk_km``, ``n_laterals`` and ``n_ties`` default to draws from the seed (3-8 km, 4-12
-    laterals, 1-2 ties); ``name`` defaults to ``gen<seed>``.
+    laterals, 1-2 ties); ``name`` defaults to ``gen<seed>``. ``switch_spacing_km`` (default 2)
+    sets the density of the trunk's sectionalizing switches: about one per that many km, at most
+    one per trunk bus (a smaller spacing gives a switch-rich feeder, as utility feeders with
+    many load-break switches are).
     """
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"generate_feeder seed = {seed!r}: must be an integer >= 0")
@@ -54,7 +58,9 @@ def generate_feeder(folder: str | Path, seed: int, trunk_km: float | None = None
     n_laterals = int(rng.integers(GENERATOR_DEFAULTS["n_laterals"][0], GENERATOR_DEFAULTS["n_laterals"][1] + 1)) \
         if n_laterals is None else int(n_laterals)
     n_ties = int(rng.integers(1, 3)) if n_ties is None else int(n_ties)
+    spacing = GENERATOR_DEFAULTS["switch_spacing_km"] if switch_spacing_km is None else float(switch_spacing_km)
     _check("trunk_km", 0.5, 50.0, trunk_km)
+    _check("switch_spacing_km", 0.3, 50.0, spacing)
     _check("n_laterals", 0, 60, n_laterals)
     _check("n_ties", 0, 10, n_ties)
     name = name or f"gen{int(seed)}"
@@ -99,8 +105,9 @@ def generate_feeder(folder: str | Path, seed: int, trunk_km: float | None = None
         lateral_ends.append(prev)
         lateral_buses.append(members)
     xy = {n: (bx, by) for n, bx, by in buses}
-    # sectionalizing switches on the trunk: zero-length switch branches in series, about one per 2 km
-    n_sw = max(1, int(round(trunk_km / 2.0))) if len(trunk) > 3 else 0
+    # sectionalizing switches on the trunk: zero-length switch branches in series, about one per
+    # ``spacing`` km (2 by default)
+    n_sw = max(1, int(round(trunk_km / spacing))) if len(trunk) > 3 else 0
     sw_at = sorted(rng.choice(np.arange(2, len(trunk)), size=min(n_sw, len(trunk) - 2), replace=False).tolist()) \
         if n_sw else []
     switches = []

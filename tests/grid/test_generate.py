@@ -42,9 +42,27 @@ def test_generated_feeders_are_radial_protected_and_tied(tmp_path, seed):
     assert 3.0 <= f.settings.territory_across_km <= 20.0
 
 
+def test_switch_spacing_sets_the_number_of_trunk_switches(tmp_path):
+    """About one sectionalizing switch per ``switch_spacing_km`` of trunk (at most one per trunk bus);
+    the default spacing of 2 km writes the same files as not passing it."""
+    default = generate_feeder(tmp_path / "d", 4, trunk_km=6.0, n_laterals=8, n_ties=1)
+    same = generate_feeder(tmp_path / "s", 4, trunk_km=6.0, n_laterals=8, n_ties=1, switch_spacing_km=2.0)
+    assert _files(default) == _files(same)
+    dense = generate_feeder(tmp_path / "x", 4, trunk_km=6.0, n_laterals=8, n_ties=1, switch_spacing_km=0.5)
+    for folder, want in ((default, 3), (dense, 12)):  # round(6 / 2) and round(6 / 0.5) sectionalizers
+        t = load_feeder(folder).topology
+        n_trunk_buses = sum(1 for line in (folder / "buses.csv").read_text().splitlines()[1:]
+                            if line.startswith("T") and not line.split(",")[0].endswith("s"))
+        n_sect = int(t.normal_switch_closed.sum())
+        assert n_sect == min(want, n_trunk_buses - 1)
+        assert int((~t.normal_switch_closed).sum()) == 1  # the one tie
+        assert t.is_radial(t.normal_switch_closed) and t.reach(t.normal_switch_closed)[0].all()
+
+
 def test_bad_arguments_fail_with_one_line(tmp_path):
     for kw, msg in (({"seed": -1}, "seed = -1"), ({"seed": 1, "trunk_km": 0.1}, "trunk_km = 0.1"),
-                    ({"seed": 1, "n_laterals": 99}, "n_laterals = 99")):
+                    ({"seed": 1, "n_laterals": 99}, "n_laterals = 99"),
+                    ({"seed": 1, "switch_spacing_km": 0.0}, "switch_spacing_km = 0.0")):
         with pytest.raises(ValueError, match=msg) as ei:
             generate_feeder(tmp_path / "x", **kw)
         assert "\n" not in str(ei.value)
