@@ -162,6 +162,9 @@ VALUE_CASES = {
     "train_expert_file": (["train", "--expert", "ieee13=teachers/missing.pt,milp", "--out", "runs/w"],
                           ["expert", "checkpoint teachers/missing.pt does not exist"]),
     "train_soft_labels": (["train", "--soft-labels", "-0.5", "--out", "runs/v"], ["--soft-labels"]),
+    "generate_switch_spacing": (["generate-feeder", "--out", "g", "--switch-spacing-km", "0.1"],
+                                ["switch_spacing_km = 0.1"]),
+    "generate_ties": (["generate-feeder", "--out", "g", "--ties", "11"], ["n_ties = 11"]),
     "checkpoint_wrong_method": (["simulate", "--policy", "greedy-value", "--checkpoint", "x.pt"], ["--checkpoint"]),
 }
 
