@@ -87,6 +87,8 @@ def generate_feeder_cmd(
     ties: Optional[int] = typer.Option(None, help="normally open ties (default: drawn, 1-2)"),
     switch_spacing_km: Optional[float] = typer.Option(
         None, help="about one trunk sectionalizing switch per this many km (default 2; smaller: more switches)"),
+    regulators: bool = typer.Option(False, help="place trunk voltage regulators where the intact feeder needs them "
+                                                "(long or heavily loaded trunks)"),
 ) -> None:
     """Write a procedural radial feeder (trunk, laterals, protection, ties) as a feeder folder."""
     from .grid import load_feeder
@@ -95,7 +97,7 @@ def generate_feeder_cmd(
     _writable_dir(out, "--out")
     try:
         folder = generate_feeder(out, seed, trunk_km=trunk_km, n_laterals=laterals, n_ties=ties,
-                                 switch_spacing_km=switch_spacing_km)
+                                 switch_spacing_km=switch_spacing_km, regulators=regulators)
         f = load_feeder(folder)
     except ValueError as exc:
         fail(str(exc))

@@ -15,7 +15,13 @@ that :func:`marl_restore.grid.load_feeder` reads (``buses.csv``, ``branches.csv`
   a fuse at every lateral tap; sectionalizing switches on the trunk (one per about 2 km, the
   first remote-controlled); **ties**: one or two normally open switches from a lateral end to the
   nearest bus of another lateral (the back-feed paths switching plans use);
-* one or two **depots** near the substation and the far end.
+* one or two **depots** near the substation and the far end;
+* optionally (``regulators=True``) **line voltage regulators** on the trunk: walking down the
+  intact LinDistFlow profile, a regulator goes on the trunk span where the voltage would fall
+  below 0.98 pu, its tap (5/8 % steps, at most +10 %) set to bring its output to 1.03 pu, up to
+  four in series. Long or heavily loaded trunks need them to stay within the 0.95 pu limit (as
+  utility feeders such as IEEE 8500 have them); without them such a feeder is infeasible intact
+  and every closing that energizes more of it is refused.
 
 Impedances are those of a 336 kcmil ACSR line (0.31 + j0.41 ohm/km on the trunk, 1/0 ACSR on the
 laterals: 0.63 + j0.45 ohm/km). The territory is the feeder's extent. Everything is a function of
@@ -25,14 +31,20 @@ laterals: 0.63 + j0.45 ohm/km). The territory is the feeder's extent. Everything
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
+
+from .loader import FeederWarning, load_folder
+from .powerflow import lindistflow
 
 __all__ = ["generate_feeder", "GENERATOR_DEFAULTS"]
 
 GENERATOR_DEFAULTS = {"trunk_km": (3.0, 8.0), "n_laterals": (4, 12), "base_kv_ll": 12.47, "switch_spacing_km": 2.0}
 _FACILITIES = ("clinic", "shelter", "water")
+#: regulator placement (``regulators=True``): trigger and set points (pu), tap step and range, count
+REGULATOR_RULE = {"trigger_pu": 0.98, "set_pu": 1.03, "tap_step": 0.00625, "max_tap": 1.1, "max_count": 4}
 
 
 def _check(name: str, lo, hi, v) -> None:
@@ -42,14 +54,16 @@ def _check(name: str, lo, hi, v) -> None:
 
 def generate_feeder(folder: str | Path, seed: int, trunk_km: float | None = None, n_laterals: int | None = None,
                     n_ties: int | None = None, name: str | None = None,
-                    switch_spacing_km: float | None = None) -> Path:
+                    switch_spacing_km: float | None = None, regulators: bool = False) -> Path:
     """Write a random radial feeder to ``folder`` (created) and return the folder.
 
     ``trunk_km``, ``n_laterals`` and ``n_ties`` default to draws from the seed (3-8 km, 4-12
     laterals, 1-2 ties); ``name`` defaults to ``gen<seed>``. ``switch_spacing_km`` (default 2)
     sets the density of the trunk's sectionalizing switches: about one per that many km, at most
     one per trunk bus (a smaller spacing gives a switch-rich feeder, as utility feeders with
-    many load-break switches are).
+    many load-break switches are). ``regulators`` places trunk voltage regulators where the intact
+    feeder needs them (:data:`REGULATOR_RULE`; the same feeder otherwise, so ``False`` writes
+    exactly the files of earlier versions).
     """
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"generate_feeder seed = {seed!r}: must be an integer >= 0")
@@ -134,7 +148,7 @@ def generate_feeder(folder: str | Path, seed: int, trunk_km: float | None = None
     # loads
     load_rows, crit = [], []
     for n, _, _ in buses:
-        if n == "S" or n.endswith("s"):
+        if n == "S" or n.endswith("s"):  # the source and the switches' split buses carry no load
             continue
         kw = float(np.clip(rng.lognormal(math.log(60.0), 0.6), 10.0, 400.0))
         load_rows.append((f"LD_{n}", n, kw, kw * math.tan(math.acos(0.95))))
@@ -161,28 +175,74 @@ def generate_feeder(folder: str | Path, seed: int, trunk_km: float | None = None
         fx, fy = xy[trunk[-1]]
         depots.append(("D2", fx + float(rng.uniform(-0.5, 0.5)), fy + float(rng.uniform(-0.5, 0.5))))
     across = float(max(xs.max() - xs.min(), ys.max() - ys.min(), 1.0))
-    # write
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "buses.csv").write_text("bus,x,y,base_kv_ll,n_phases,is_source\n" + "".join(
-        f"{n},{bx - xs.min():.4f},{by - ys.min():.4f},{kv},3,{'true' if n == 'S' else 'false'}\n" for n, bx, by in buses))
-    imp = {"trunk": (0.31, 0.41), "tap": (0.63, 0.45), "lateral": (0.63, 0.45)}
-    line_rows = [f"{ln},{fr},{to},3,{km:.4f},km,,false,false,{imp[kind][0]},{imp[kind][1]}\n"
-                 for ln, fr, to, km, kind in lines]
-    line_rows += [f"{s},{a},{b},3,0,none,,true,false,,\n" for s, a, b, _ in switches]
-    line_rows += [f"{t},{a},{b},3,{km:.4f},km,,true,true,,\n" for t, a, b, km in ties]
-    (folder / "lines.csv").write_text("name,from_bus,to_bus,phases,length,length_unit,linecode,is_switch,normally_open,"
-                                      "r1_ohm_per_length_unit,x1_ohm_per_length_unit\n" + "".join(line_rows))
-    br = [f"Line.{ln},line,{fr},{to},3,false\n" for ln, fr, to, _, _ in lines]
-    br += [f"Line.{s},switch,{a},{b},3,false\n" for s, a, b, _ in switches]
-    br += [f"Line.{t},switch,{a},{b},3,true\n" for t, a, b, _ in ties]
-    (folder / "branches.csv").write_text("element,element_type,from_bus,to_bus,phases,normally_open\n" + "".join(br))
-    (folder / "loads.csv").write_text("name,bus,kw,kvar\n" + "".join(f"{n},{b},{kw:.1f},{kvar:.1f}\n"
-                                                                     for n, b, kw, kvar in load_rows))
-    (folder / "critical_loads.csv").write_text("load,facility\n" + "".join(f"{n},{f}\n" for n, f in crit))
-    (folder / "protection.csv").write_text("device,branch,kind,remote\n" + "".join(
-        f"{d},{b},{k},{r}\n" for d, b, k, r in prot))
-    (folder / "depots.csv").write_text("name,x_km,y_km\n" + "".join(
-        f"{n},{dx - xs.min():.4f},{dy - ys.min():.4f}\n" for n, dx, dy in depots))
-    (folder / "settings.csv").write_text(f"key,value\nname,{name}\nterritory_across_km,{across:.3f}\n")
+
+    def write(regs: list[tuple[str, str, str, float, str]]) -> None:
+        """Write the folder with regulators ``(name, from bus, to bus, tap, trunk span)``: each sits
+        at the head of its span, from the span's upstream bus to a bus of its own at the same place."""
+        span_from = {r[4]: r[2] for r in regs}  # the span now leaves the regulator's output bus
+        all_buses = buses + [(to_, *xy[fr_]) for _, fr_, to_, _, _ in regs]
+        all_lines = [(ln, span_from.get(ln, fr), to, km, kind) for ln, fr, to, km, kind in lines]
+        (folder / "buses.csv").write_text("bus,x,y,base_kv_ll,n_phases,is_source\n" + "".join(
+            f"{n},{bx - xs.min():.4f},{by - ys.min():.4f},{kv},3,{'true' if n == 'S' else 'false'}\n" for n, bx, by in all_buses))
+        imp = {"trunk": (0.31, 0.41), "tap": (0.63, 0.45), "lateral": (0.63, 0.45)}
+        line_rows = [f"{ln},{fr},{to},3,{km:.4f},km,,false,false,{imp[kind][0]},{imp[kind][1]}\n"
+                     for ln, fr, to, km, kind in all_lines]
+        line_rows += [f"{s},{a},{b},3,0,none,,true,false,,\n" for s, a, b, _ in switches]
+        line_rows += [f"{t},{a},{b},3,{km:.4f},km,,true,true,,\n" for t, a, b, km in ties]
+        (folder / "lines.csv").write_text("name,from_bus,to_bus,phases,length,length_unit,linecode,is_switch,normally_open,"
+                                          "r1_ohm_per_length_unit,x1_ohm_per_length_unit\n" + "".join(line_rows))
+        br = [f"Line.{ln},line,{fr},{to},3,false\n" for ln, fr, to, _, _ in all_lines]
+        br += [f"Transformer.{rn},regulator,{fr_},{to_},3,false\n" for rn, fr_, to_, _, _ in regs]
+        br += [f"Line.{s},switch,{a},{b},3,false\n" for s, a, b, _ in switches]
+        br += [f"Line.{t},switch,{a},{b},3,true\n" for t, a, b, _ in ties]
+        (folder / "branches.csv").write_text("element,element_type,from_bus,to_bus,phases,normally_open\n" + "".join(br))
+        (folder / "loads.csv").write_text("name,bus,kw,kvar\n" + "".join(f"{n},{b},{kw:.1f},{kvar:.1f}\n"
+                                                                         for n, b, kw, kvar in load_rows))
+        (folder / "critical_loads.csv").write_text("load,facility\n" + "".join(f"{n},{f}\n" for n, f in crit))
+        (folder / "protection.csv").write_text("device,branch,kind,remote\n" + "".join(
+            f"{d},{b},{k},{r}\n" for d, b, k, r in prot))
+        (folder / "depots.csv").write_text("name,x_km,y_km\n" + "".join(
+            f"{n},{dx - xs.min():.4f},{dy - ys.min():.4f}\n" for n, dx, dy in depots))
+        (folder / "settings.csv").write_text(f"key,value\nname,{name}\nterritory_across_km,{across:.3f}\n")
+        for stale in ("transformers.csv", "regulators.csv"):
+            (folder / stale).unlink(missing_ok=True)
+        if regs:
+            (folder / "transformers.csv").write_text(
+                "name,is_regulator,bus1,bus2,kv1,kv2,kva1,pct_r1,pct_r2,xhl_pct\n" + "".join(
+                    f"{rn},true,{fr_},{to_},{kv},{kv},10000,0.0005,0.0005,0.01\n" for rn, fr_, to_, _, _ in regs))
+            (folder / "regulators.csv").write_text("name,transformer,published_tap_pu\n" + "".join(
+                f"c{rn},{rn},{tap:.5f}\n" for rn, _, _, tap, _ in regs))
+
+    regs: list = []
+    write(regs)
+    if regulators:
+        regs = _place_regulators(folder, write, trunk, lines)
     return folder
+
+
+def _place_regulators(folder: Path, write, trunk: list[str], lines: list) -> list:
+    """Regulators down the trunk by :data:`REGULATOR_RULE`: solve the intact feeder, put one on
+    the first trunk span below the last regulator whose far bus falls below the trigger, repeat.
+    Returns ``(name, from bus, to bus, tap, span)`` rows (the folder is rewritten with them)."""
+    rule = REGULATOR_RULE
+    span_of = {to: (ln, fr) for ln, fr, to, _, kind in lines if kind == "trunk"}
+    regs: list = []
+    start = 1
+    while len(regs) < rule["max_count"]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FeederWarning)
+            f = load_folder(folder)
+        v = lindistflow(f).v_pu
+        low = next((k for k in range(start, len(trunk)) if v[f.bus_index[trunk[k]]] < rule["trigger_pu"]), None)
+        if low is None:
+            break
+        ln, fr = span_of[trunk[low]]
+        v_in = float(v[f.bus_index[fr]])
+        steps = math.ceil((rule["set_pu"] / v_in - 1.0) / rule["tap_step"] - 1e-9)
+        tap = min(1.0 + max(steps, 1) * rule["tap_step"], rule["max_tap"])
+        regs.append((f"REG{len(regs) + 1}", fr, f"REG{len(regs) + 1}", tap, ln))
+        write(regs)
+        start = low + 1
+    return regs

@@ -6,6 +6,7 @@ import pytest
 
 from marl_restore.envs import EnvConfig, env as make_env
 from marl_restore.grid import load_feeder
+from marl_restore.grid.loader import FeederWarning
 from marl_restore.grid.generate import generate_feeder
 from marl_restore.policies import make_policy, run_episode
 from marl_restore.sim import SimConfig
@@ -57,6 +58,42 @@ def test_switch_spacing_sets_the_number_of_trunk_switches(tmp_path):
         assert n_sect == min(want, n_trunk_buses - 1)
         assert int((~t.normal_switch_closed).sum()) == 1  # the one tie
         assert t.is_radial(t.normal_switch_closed) and t.reach(t.normal_switch_closed)[0].all()
+
+
+def test_regulators_bring_a_long_trunk_within_limits(tmp_path):
+    """A 12 km trunk with 30 laterals (9.8 MW) sags to 0.80 pu intact; with ``regulators`` each
+    regulator sits where the trunk would fall below 0.98 pu, its tap the smallest 5/8 % step that
+    lifts its output to 1.03 pu, and the intact feeder is within the default limits."""
+    from marl_restore.grid.generate import REGULATOR_RULE
+    from marl_restore.grid.powerflow import DEFAULT_LIMITS, lindistflow
+
+    kw = dict(trunk_km=12.0, n_laterals=30, n_ties=2)
+    with pytest.warns(FeederWarning, match="violates the default power-flow limits"):
+        plain = load_feeder(generate_feeder(tmp_path / "p", 5, **kw))
+    assert np.nanmin(lindistflow(plain).v_pu) < 0.85
+    assert not (tmp_path / "p" / "regulators.csv").exists()
+    folder = generate_feeder(tmp_path / "r", 5, regulators=True, **kw)
+    f = load_feeder(folder)
+    res = lindistflow(f)
+    assert not res.violations(DEFAULT_LIMITS)
+    regs = [line.split(",") for line in (folder / "regulators.csv").read_text().splitlines()[1:]]
+    ends = {r[0]: (r[2], r[3]) for r in (line.split(",") for line in
+                                          (folder / "transformers.csv").read_text().splitlines()[1:])}
+    assert 1 <= len(regs) <= REGULATOR_RULE["max_count"]
+    step = REGULATOR_RULE["tap_step"]
+    for _, xf, tap in regs:
+        tap = float(tap)
+        v_in, v_out = (res.v_pu[f.bus_index[b]] for b in ends[xf])
+        n_steps = round((tap - 1.0) / step)
+        assert abs(tap - (1.0 + n_steps * step)) < 1e-9 and tap <= REGULATOR_RULE["max_tap"]
+        assert v_out == pytest.approx(tap * v_in, abs=1e-3)  # a near-ideal regulator
+        # placed where its input was still above the trigger; its output near the set point (the
+        # regulators below it move both by a few thousandths after its tap was chosen)
+        assert v_in >= REGULATOR_RULE["trigger_pu"] - 0.01
+        assert REGULATOR_RULE["set_pu"] - 0.01 <= v_out <= REGULATOR_RULE["set_pu"] + step + 0.01
+    # the loads and everything but the regulators are those of the plain feeder
+    assert (folder / "loads.csv").read_text() == (tmp_path / "p" / "loads.csv").read_text()
+    assert f.n_buses == plain.n_buses + len(regs)
 
 
 def test_bad_arguments_fail_with_one_line(tmp_path):
