@@ -13,13 +13,16 @@ them by name):
   section's restorable MW shared among its known faults,
   a tree on it still to clear, crews on it (share of the maximum), whether its true remaining
   work is known (a crew has been on site) and that work (else the estimate; h / 12), the class
-  one-hot.
+  one-hot, and the section's restorable MW with the switches opened and the fuses blown between it
+  and the source put back (what repairing a fault isolated by an opened sectionalizer is worth).
 * ``road`` (n_road_nodes, .): x, y (/ territory), crews at the node (/ K).
 * ``road_edge`` (n_road_segments, .): open, length (km), arterial, closed by trees (a tree crew
   can reopen it), claimed.
 * ``switch`` (n_switches, .): closed, operable now, claimed, travel time from this crew (h / 10;
   0 for SCADA), MW served gained by operating it now under the known damage (its critical part),
-  the gain of opening it and then closing a tie into the isolated part (two-step lookahead), remote.
+  the gain of opening it and then closing a tie into the isolated part (two-step lookahead), remote,
+  and the gain of opening it once the known damage outside the part it cuts off is repaired (the
+  sectionalizing lookahead: negative by the healthy load an opening in a dark feeder will cut).
 * ``fuse`` (n_fuses, .): blown, re-fusable now, claimed, travel time, MW (critical MW) re-fusing restores.
 * ``section`` (n_sections, .): energized, lit under the known damage, known damage (/ n_components),
   patrolled, line length (km), load (MW), travel time to its head, claimed for a patrol.
@@ -52,11 +55,12 @@ FEATURES = {
     "bus": ("energized", "load_mw", "critical", "source"),
     "component": ("known_damaged", "est_repair_12h", "travel_10h", "reachable", "value_mw", "critical",
                   "claimed_other", "claimed_self", "blocked_mw", "section_gain_mw", "needs_clearing", "crews_on",
-                  "work_known", "work_left_12h") + tuple(f"cls_{c.name}" for c in CLASS_TABLE),
+                  "work_known", "work_left_12h") + tuple(f"cls_{c.name}" for c in CLASS_TABLE)
+                 + ("section_gain_restored_mw",),
     "road": ("x", "y", "crews"),
     "road_edge": ("open", "length_km", "arterial", "clearable", "claimed"),
     "switch": ("closed", "operable", "claimed", "travel_10h", "gain_mw", "gain_critical_mw", "gain_two_step_mw",
-               "remote"),
+               "remote", "gain_restored_mw"),
     "fuse": ("blown", "refusable", "claimed", "travel_10h", "gain_mw", "gain_critical_mw"),
     "section": ("energized", "expected_energized", "known_damage", "patrolled", "length_km", "load_mw",
                 "travel_10h", "claimed"),
@@ -246,6 +250,7 @@ class ObservationBuilder:
         comp[:, COMP.claimed_self] = mine | (work.clear_claim == k)
         comp[:, COMP.blocked_mw] = net.blocked_kw() / 1000.0
         comp[:, COMP.section_gain_mw] = net.section_gain_kw() / 1000.0
+        comp[:, COMP.section_gain_restored_mw] = net.section_gain_restored_kw() / 1000.0
         comp[:, COMP.needs_clearing] = net.known & (work.clear_left_h > 0)
         comp[:, COMP.crews_on] = np.fromiter((len(c) for c in work.repair_crews), np.float32, comps.n) / max(
             sim.config.max_crews_per_job, 1)
@@ -270,6 +275,7 @@ class ObservationBuilder:
             sw[:, SW.travel_10h] = np.where(np.isfinite(t_sw), t_sw / TRAVEL_SCALE_H, UNREACHABLE_TRAVEL)
             sw[:, [SW.gain_mw, SW.gain_critical_mw, SW.gain_two_step_mw]] = net.switch_gain_kw() / 1000.0
             sw[:, SW.remote] = sim.switch_remote
+            sw[:, SW.gain_restored_mw] = net.switch_restored_gain_kw() / 1000.0
         fuse = np.zeros(self.shapes["fuse"], np.float32)
         if L.n_fuses:
             fuse[:, FUSE.blown] = net.blown

@@ -6,7 +6,8 @@ Schema (``SCHEMA_VERSION`` 2): ``schema_version``, ``library_version``, ``model_
 ``optimizer`` (state dict or None), ``extra`` (dict of builtins/tensors, e.g. value-normaliser
 statistics) and ``features``: the observation feature names per block the network was trained on
 (:data:`marl_restore.envs.observation.FEATURES`); a checkpoint whose features differ from this
-library's is refused, naming the block. Schema 1 (library 0.1.0) predates the switch-gain
+library's is refused, naming the block, unless it only lacks features appended since
+(:data:`ADDED_FEATURES`): those get zero input weights, so the network computes what it did. Schema 1 (library 0.1.0) predates the switch-gain
 features and cannot be loaded.
 """
 
@@ -19,10 +20,11 @@ import torch
 from .. import __version__
 from .._atomic import atomic_open
 from ..envs.observation import FEATURES
+from .graph import N_COMP_FEAT
 from .policy_net import CRITICS, ENCODERS, MEMORIES, RestorationPolicyNet
 
 __all__ = ["CANDIDATES", "SCHEMA_VERSION", "CheckpointError", "save_checkpoint", "load_checkpoint", "load_model",
-           "model_from_checkpoint", "feature_layout"]
+           "model_from_checkpoint", "feature_layout", "ADDED_FEATURES"]
 
 SCHEMA_VERSION = 2
 #: a training run folder's subfolder of validated weights, one ``update_NNNN.pt`` per validation
@@ -99,12 +101,52 @@ def load_checkpoint(path) -> dict:
         raise CheckpointError(f"{path}: checkpoint lacks key(s) {', '.join(missing)}")
     here = feature_layout()
     theirs = ck["features"] if isinstance(ck["features"], dict) else {}
+    added = {}
     for block in sorted(set(here) | set(theirs)):
-        if list(theirs.get(block, [])) != here.get(block, []):
-            raise CheckpointError(f"{path}: trained on observation block {block!r} with features "
-                                  f"{list(theirs.get(block, []))}, but this library builds {here.get(block, [])}; "
-                                  f"retrain the policy with this version")
+        mine, old = here.get(block, []), list(theirs.get(block, []))
+        if old == mine:
+            continue
+        tail = mine[len(old):]
+        if block in ADDED_FEATURES and mine[:len(old)] == old and tail and set(tail) <= set(ADDED_FEATURES[block]):
+            added[block] = (len(old), len(tail))
+            continue
+        raise CheckpointError(f"{path}: trained on observation block {block!r} with features "
+                              f"{old}, but this library builds {mine}; retrain the policy with this version")
+    if added:
+        _migrate(ck, added, path)
     return ck
+
+
+#: observation features appended to a block since schema 2 was introduced: a checkpoint trained
+#: without them loads with zero input weights on them (the same network function), and
+#: fine-tuning can learn to use them
+ADDED_FEATURES = {"component": ("section_gain_restored_mw",), "switch": ("gain_restored_mw",)}
+#: where each block's features enter the network: (state_dict key of an input weight, the column
+#: of the block's first feature in that input)
+#: (in the order the blocks sit in those inputs: a block's columns are inserted before the next one's)
+_BLOCK_INPUTS = {"component": (("encoder.inp.component.weight", 0),),
+                 "switch": (("encoder.inp.component.weight", N_COMP_FEAT), ("actor.targets.switch.lin_pair.weight", 0))}
+
+
+def _migrate(ck: dict, added: dict, path) -> None:
+    """Insert zero input columns for features appended since the checkpoint was written (in place).
+    The optimizer state no longer matches the shapes and is dropped."""
+    sd = ck["state_dict"]
+    if not isinstance(sd, dict):
+        raise CheckpointError(f"{path}: state_dict must be a dict, not {type(sd).__name__}")
+    for block in (b for b in _BLOCK_INPUTS if b in added):
+        n_old, n_new = added[block]
+        for key, first in _BLOCK_INPUTS[block]:
+            w = sd.get(key)
+            if not isinstance(w, torch.Tensor) or w.dim() != 2 or w.shape[1] < first + n_old:
+                raise CheckpointError(f"{path}: state_dict has no input weight {key} to extend with the "
+                                      f"{block} feature(s) added since it was trained")
+            at = first + n_old
+            sd[key] = torch.cat([w[:, :at], w.new_zeros(w.shape[0], n_new), w[:, at:]], dim=1)
+    ck["optimizer"] = None
+    ck["extra"] = {**dict(ck.get("extra") or {}),
+                   "migrated_features": {b: list(feature_layout()[b][n:]) for b, (n, _) in added.items()}}
+    ck["features"] = feature_layout()
 
 
 #: bounds on a checkpoint's model_config, checked before the network is built (a forged config must not

@@ -25,7 +25,8 @@ _KNOWN = ("known", "switch_closed", "blown")
 #: the state each cached view of :class:`NetworkState` is a function of
 _DEPENDS = {"sections_on": _TRUE, "isolated": _TRUE, "blocked": _TRUE, "expected_on": _KNOWN, "value": _KNOWN,
             "section_gain": _KNOWN, "fuse_ok": _KNOWN, "fuse_gain": _KNOWN,
-            "switch_ok": _KNOWN + ("working",), "switch_gain": _KNOWN + ("working",)}
+            "switch_ok": _KNOWN + ("working",), "switch_gain": _KNOWN + ("working",),
+            "switch_restored": _KNOWN + ("working",), "section_gain_restored": _KNOWN}
 
 
 def limits_ok(feeder, switch_closed, load_served, bus_energized, limits, open_branches=None) -> bool:
@@ -319,6 +320,42 @@ class NetworkState:
             return out
         return self._cached("section_gain", f)
 
+    def section_gain_restored_kw(self) -> np.ndarray:
+        """Per component: ``section_gain_kw`` with the feeder put back between its section and the
+        source: every normally closed switch opened on that path re-closed and every blown fuse on
+        it re-fused (the value of repairing a fault that an opened sectionalizer or a blown fuse
+        has isolated; ``section_gain_kw`` counts the present configuration only, in which such a
+        repair restores nothing). Not below 0; service transformers: their own value."""
+        def f():
+            topo = self.topo
+            out = self.marginal_value_kw().copy()
+            inline = np.flatnonzero(self.known & ~topo.comp_is_service)
+            if not len(inline):
+                return out
+            normal = topo.normal_switch_closed
+            parent = topo.reach(normal)[1]
+            sw_of = {int(d): i for i, d in enumerate(topo.switch_device)}
+            fuse_of = {int(d): i for i, d in enumerate(topo.fuse_device)}
+            blown = self.blown.copy()
+            base = topo.served_kw(self.known, self.switch_closed, self._blown)
+            for sec in np.unique(topo.comp_section[inline]):
+                closed, fuses = self.switch_closed.copy(), blown.copy()
+                t = int(sec)
+                while parent[t] >= 0:  # up the normal supply path
+                    d = int(parent[t])
+                    if d in sw_of:
+                        closed[sw_of[d]] = True
+                    elif d in fuse_of:
+                        fuses[fuse_of[d]] = False
+                    t = topo.parent_section(t, parent)
+                members = inline[topo.comp_section[inline] == sec]
+                trial = self.known.copy()
+                trial[members] = False
+                kw = topo.served_kw(trial, closed, fuses if self.fuse_latch else None)
+                out[members] = max(kw - base, 0.0) / len(members)
+            return out
+        return self._cached("section_gain_restored", f)
+
     def _operator_faulted(self) -> set[int]:
         """Sections seen as faulted by the operator: known damage plus sections being worked on."""
         return set(self.topo.faulted_sections(self.known).tolist()) | set(np.flatnonzero(self.working > 0).tolist())
@@ -478,6 +515,32 @@ class NetworkState:
                     best = kw2
             out[s, 2] = best
         return out
+
+    def switch_restored_gain_kw(self) -> np.ndarray:
+        """Per switch: the sectionalizing value of opening it, in kW served, once every known fault
+        outside the part it would cut off is repaired (and every fuse re-fused). Negative by that
+        part's load when the part holds no known fault: the opening costs healthy load as soon as
+        power is back, and each such switch must be visited again to re-close it. Positive when it
+        isolates a known fault that trips more than the part (a fault in a dark feeder can be
+        sectionalized ahead of the upstream repair). 0 for open switches and infeasible openings.
+        Cached per network version.
+        """
+        def f():
+            topo = self.topo
+            out = np.zeros(len(self.switch_closed))
+            cand = np.flatnonzero(self.switch_toggle_feasible() & self.switch_closed)
+            if not len(cand):
+                return out
+            reached = topo.reach(self.switch_closed)[0]
+            comp_sec = np.where(topo.comp_section >= 0, topo.comp_section,
+                                topo.bus_section[self.feeder.components.bus])
+            for s in cand:
+                trial = self.switch_closed.copy()
+                trial[s] = False
+                dmg = self.known & (reached & ~topo.reach(trial)[0])[comp_sec]
+                out[s] = topo.served_kw(dmg, trial) - topo.served_kw(dmg, self.switch_closed)
+            return out
+        return self._cached("switch_restored", f)
 
     # ------------------------------------------------------------------ fuses
     def fuse_refusable(self) -> np.ndarray:

@@ -117,6 +117,52 @@ def test_old_schema_and_other_feature_layout_are_refused(tmp_path):
         load_checkpoint(tmp_path / "features.pt")
 
 
+def test_a_checkpoint_without_the_added_features_loads_with_zero_weights_on_them(tmp_path):
+    """A checkpoint trained before ``section_gain_restored_mw`` (component block) and
+    ``gain_restored_mw`` (switch block) were appended: zero input columns are inserted where the
+    blocks enter the network, so it computes what it did."""
+    from marl_restore.envs.observation import FEATURES
+    from marl_restore.models import GraphBuilder
+    from tests.models.test_models import K, tiny_edges, tiny_obs
+
+    net = _net()
+    c_col = FEATURES["component"].index("section_gain_restored_mw")
+    s_col = FEATURES["switch"].index("gain_restored_mw")
+    cols = {"encoder.inp.component.weight": (c_col, ckmod.N_COMP_FEAT + s_col),
+            "actor.targets.switch.lin_pair.weight": (s_col,)}
+    with torch.no_grad():  # the network as the old one was: nothing read from the new columns
+        for key, at in cols.items():
+            net.state_dict()[key][:, list(at)] = 0.0
+    p, _ = _save(tmp_path / "new.pt", net)
+    ck = torch.load(p, weights_only=True)
+    ck["features"]["component"] = ck["features"]["component"][:c_col]
+    ck["features"]["switch"] = ck["features"]["switch"][:s_col]
+    for key, at in cols.items():
+        keep = [i for i in range(ck["state_dict"][key].shape[1]) if i not in at]
+        ck["state_dict"][key] = ck["state_dict"][key][:, keep]
+    torch.save(ck, tmp_path / "old.pt")
+    back = load_checkpoint(tmp_path / "old.pt")
+    assert back["features"] == ckmod.feature_layout() and back["optimizer"] is None
+    assert back["extra"]["migrated_features"] == {"component": ["section_gain_restored_mw"],
+                                                  "switch": ["gain_restored_mw"]}
+    old = load_model(tmp_path / "old.pt")
+    for k, v in net.state_dict().items():
+        assert torch.equal(v, old.state_dict()[k]), k
+    # whatever the new columns hold, the migrated network's logits are the same
+    b = GraphBuilder(tiny_edges(), K)
+    obs = tiny_obs()
+    with torch.no_grad():
+        a = old(b.build(obs, 0), old.initial_state(1)).logits
+        obs["observation"]["switch"][:, s_col] = 7.0
+        obs["observation"]["component"][:, c_col] = -3.0
+        assert torch.equal(a, old(b.build(obs, 0), old.initial_state(1)).logits)
+    # without the input weight to extend, it is refused in one line
+    del ck["state_dict"]["actor.targets.switch.lin_pair.weight"]
+    torch.save(ck, tmp_path / "broken.pt")
+    with pytest.raises(CheckpointError, match="no input weight actor.targets.switch.lin_pair.weight"):
+        load_checkpoint(tmp_path / "broken.pt")
+
+
 def test_state_dict_not_matching_model(tmp_path):
     p, _ = _save(tmp_path / "a.pt")
     ck = torch.load(p, weights_only=True)

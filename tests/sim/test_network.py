@@ -199,6 +199,55 @@ def test_back_feed_around_a_fault_upstream(loop5):
     assert limits_ok(loop5, net.switch_closed, net.state()[1], net.state()[0], LOOSE)
 
 
+def test_sectionalizing_lookahead_by_hand(loop5):
+    """``switch_restored_gain_kw``: opening SW1 once the known damage outside {B, C} is repaired.
+    Loads: LA 100, LB 150, LC 250, LD 50 kW; the breaker on L1 feeds A, B and C."""
+    # no damage: opening SW1 cuts B and C (400 kW); the open tie gets nothing
+    assert _net(loop5).switch_restored_gain_kw().tolist() == [-400.0, 0.0]
+    # a fault upstream at A: the feeder is dark and opening SW1 gains nothing now, but once A is
+    # repaired the open SW1 would cut the healthy B and C
+    net = _net(loop5, damaged=["pole:L1:1"])
+    assert net.switch_gain_kw()[SW1, 0] == 0.0 and net.switch_restored_gain_kw()[SW1] == -400.0
+    # a fault below SW1: isolating it brings A back, now and later alike (+100)
+    assert _net(loop5, damaged=["pole:L2:1"]).switch_restored_gain_kw()[SW1] == 100.0
+    # both: nothing now (A's own fault), +100 once A is repaired (sectionalizing ahead of the repair)
+    net = _net(loop5, damaged=["pole:L1:1", "pole:L2:1"])
+    assert net.switch_gain_kw()[SW1, 0] == 0.0 and net.switch_restored_gain_kw()[SW1] == 100.0
+    # an open switch, and under v2 an opening that would drop served load, get 0
+    net.set_switch(SW1, False)
+    assert net.switch_restored_gain_kw().tolist() == [0.0, 0.0]
+    v2 = NetworkState(loop5, LOOSE, switch_rules="v2")
+    v2.reset(np.zeros(loop5.components.n, bool), np.zeros(loop5.components.n, bool))
+    assert not v2.switch_toggle_feasible()[SW1] and v2.switch_restored_gain_kw().tolist() == [0.0, 0.0]
+    # an unknown fault below counts for nothing: the operator expects to cut 400 kW
+    hidden = _net(loop5, damaged=["pole:L1:1", "pole:L2:1"], known=["pole:L1:1"])
+    assert hidden.switch_restored_gain_kw()[SW1] == -400.0
+
+
+def test_section_gain_with_the_path_put_back_by_hand(loop5, tiny):
+    """``section_gain_restored_kw``: a repair behind an opened sectionalizer or a blown fuse is worth
+    what it restores once the switch is re-closed (the fuse re-fused), not 0."""
+    pole2, pole1 = _c(loop5, "pole:L2:1"), _c(loop5, "pole:L1:1")
+    net = _net(loop5, damaged=["pole:L2:1"])  # the breaker trips: only LD (50 kW) is served
+    assert net.section_gain_kw()[pole2] == 500.0 and net.section_gain_restored_kw()[pole2] == 500.0
+    net.set_switch(SW1, False)  # isolated: A is back (150 kW served); repairing L2 now lights nothing
+    assert net.section_gain_kw()[pole2] == 0.0
+    assert net.section_gain_restored_kw()[pole2] == 400.0  # B and C, once SW1 is closed again
+    # with a fault at A too, L2's repair restores nothing until A's is done (never below 0); A's gives LA
+    net = _net(loop5, damaged=["pole:L1:1", "pole:L2:1"])
+    net.set_switch(SW1, False)
+    g = net.section_gain_restored_kw()
+    assert g[pole2] == 0.0 and g[pole1] == 100.0 == net.section_gain_kw()[pole1]
+    # tiny: a pole down on L2 blows fuse F2 (latched); its repair alone lights nothing, with the fuse
+    # re-fused it brings back B2 and B3 (200 + 300 kW)
+    fused = NetworkState(tiny, LOOSE, fuse_latch=True)
+    dmg = np.zeros(tiny.components.n, bool)
+    dmg[POLE_L2] = True
+    fused.reset(dmg, dmg)
+    assert fused.blown.any()
+    assert fused.section_gain_kw()[POLE_L2] == 0.0 and fused.section_gain_restored_kw()[POLE_L2] == 500.0
+
+
 def test_a_crew_at_work_blocks_closing_into_its_section(loop5):
     net = _net(loop5, damaged=["pole:L1:1"])
     net.set_switch(SW1, False)
