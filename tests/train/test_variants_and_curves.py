@@ -28,8 +28,9 @@ def test_fine_tuning_validates_its_starting_weights_at_update_0(toy_feeder, tmp_
     steps = [s for s, _ in _scalars(tmp_path / "ft")["eval/ens_mwh"]]
     assert steps == [0, 2]
     # with a zero learning rate nothing improves on the start: best.pt stays the update-0 candidate or ties it
+    # (TensorBoard keeps float32 scalars: about 7 significant digits of the float64 metric)
     ev = dict(_scalars(tmp_path / "ft")["eval/reward"])
-    assert load_checkpoint(tmp_path / "ft" / "best.pt")["best_metric"] == pytest.approx(max(ev.values()), abs=1e-6)
+    assert load_checkpoint(tmp_path / "ft" / "best.pt")["best_metric"] == pytest.approx(max(ev.values()), rel=1e-6)
 
 
 def test_learning_curves_are_read_back_and_plotted(toy_feeder, tmp_path):
