@@ -534,6 +534,9 @@ def eval_cmd(
     milp_cap: Optional[float] = typer.Option(None, help="milp: per-replan time cap in s (default 1; --preset paper: 30)"),
     fleet: str = typer.Option("", help="crew types, e.g. line=4,tree=1,assess=1 (default: the preset's mix for --crews)"),
     protection: Optional[str] = typer.Option(None, help="sectionalizing | published (default: the feeder's setting)"),
+    limit_rule: Optional[str] = typer.Option(None, help="no-worse | strict: whether a closing or re-fusing may leave the "
+                                                        "lit part outside the LinDistFlow limits when it worsens no "
+                                                        "violation (default: the rules' own: v2 no-worse, paper strict)"),
     backend: str = typer.Option("local", help=f"where the episodes run: {' | '.join(BACKENDS)} (ray: pip install -e \".\\[ray]\")"),
     address: Optional[str] = typer.Option(None, help="with --backend ray: auto | ray://host:port | host:port "
                                                       "(default: start a local Ray with --workers CPUs)"),
@@ -573,7 +576,8 @@ def eval_cmd(
                      seed_offset=seed_offset, workers=workers, horizon_h=horizon_h,
                      record_dir=str(record_dir) if record_dir else None,
                      policy_options=options, torch_threads=torch_threads, preset=_preset(rules, "--rules"), fleet=fleet_t,
-                     protection=protection, batch_envs=batch_envs, backend=backend, address=address)
+                     protection=protection, limit_rule=limit_rule, batch_envs=batch_envs, backend=backend,
+                     address=address)
     try:
         cfg.validate()
     except ValueError as exc:

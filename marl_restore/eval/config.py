@@ -47,6 +47,7 @@ class EvalConfig:
             ``n_crews``); empty: the preset's mix for ``n_crews``.
         protection: the feeder's devices, ``"sectionalizing"`` or ``"published"``; None: the
             feeder's own setting.
+        limit_rule: :attr:`SimConfig.limit_rule` (``"no-worse"`` or ``"strict"``); None: the preset's.
         batch_envs: episodes each worker plays at once in lockstep; a learned policy acts on all
             their pending decisions in one batched forward. The results do not depend on it (only
             the speed and memory do).
@@ -72,6 +73,7 @@ class EvalConfig:
     preset: str = "v2"
     fleet: tuple[tuple[str, int], ...] = ()
     protection: str | None = None
+    limit_rule: str | None = None
     batch_envs: int = 8
     backend: str = "local"
     address: str | None = None
@@ -130,6 +132,8 @@ class EvalConfig:
                                  f"({', '.join(self.methods)})")
             if not isinstance(opts, Mapping) or not all(isinstance(k, str) for k in opts):
                 raise ValueError(f"EvalConfig.policy_options[{m!r}] = {opts!r}: must map argument name -> value")
+        if self.limit_rule is not None and self.limit_rule not in ("no-worse", "strict"):
+            raise ValueError(f"EvalConfig.limit_rule = {self.limit_rule!r}: choose no-worse or strict (or None)")
         if self.preset not in PRESETS:
             raise ValueError(f"EvalConfig.preset = {self.preset!r}: choose one of {', '.join(PRESETS)}")
         check_backend(self.backend, self.address, "EvalConfig.backend =", "EvalConfig.address =")
@@ -139,7 +143,8 @@ class EvalConfig:
     def env_config(self) -> EnvConfig:
         """The environment every method runs in."""
         sim = SimConfig.preset(self.preset, n_crews=self.n_crews, horizon_h=float(self.horizon_h),
-                               **({"fleet": tuple(tuple(x) for x in self.fleet)} if self.fleet else {}))
+                               **({"fleet": tuple(tuple(x) for x in self.fleet)} if self.fleet else {}),
+                               **({"limit_rule": self.limit_rule} if self.limit_rule is not None else {}))
         return EnvConfig(feeder=self.feeder, family=self.family, split=self.split, sim=sim,
                          protection=self.protection)
 

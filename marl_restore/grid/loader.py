@@ -602,9 +602,9 @@ def _check_intact_feasible(feeder: Feeder) -> None:
     problems = res.violations(DEFAULT_LIMITS)
     if problems:
         warnings.warn(f"{feeder.folder}: the intact feeder violates the default power-flow limits under LinDistFlow "
-                      f"({'; '.join(problems[:2])}{'; ...' if len(problems) > 2 else ''}). Switching that energizes "
-                      "more of it will be refused by the mask (closing is allowed only within limits); repairs "
-                      "are not limited. Set regulator taps in regulators.csv or pass other PowerFlowLimits.",
+                      f"({'; '.join(problems[:2])}{'; ...' if len(problems) > 2 else ''}). Switching and re-fusing "
+                      "that energize more of it are masked unless they make no violation worse (SimConfig "
+                      "limit_rule); repairs are not limited. Set regulator taps in regulators.csv or pass other PowerFlowLimits.",
                       FeederWarning, stacklevel=3)
 
 

@@ -44,7 +44,8 @@ import numpy as np
 from .feeder import S_BASE_KVA
 from .supply_tree import CACHE_MAX, NonRadialError, feeder_arrays, supply_tree
 
-__all__ = ["PowerFlowLimits", "LinDistFlowResult", "lindistflow", "within_limits", "NonRadialError", "resolve_state"]
+__all__ = ["PowerFlowLimits", "LinDistFlowResult", "lindistflow", "within_limits", "limit_excess", "NonRadialError",
+           "resolve_state"]
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,20 @@ class LinDistFlowResult:
         starved = lim.phase_check and self.phase_starved is not None and bool(self.phase_starved.any())
         return bool(np.all(v >= lim.v_min_pu) and np.all(v <= lim.v_max_pu)
                     and np.all(self.loading <= lim.max_loading)) and not starved and not self.collapsed
+
+    def excess(self, limits: PowerFlowLimits | None = None) -> np.ndarray | None:
+        """How far the energized part lies outside ``limits``: ``[over-voltage (pu above
+        v_max_pu), under-voltage (pu below v_min_pu), overload (loading above max_loading)]``, each
+        0 when within. ``None`` when no amount of excess describes it: a voltage collapse or a
+        phase-starved bus (with ``phase_check``)."""
+        lim = DEFAULT_LIMITS if limits is None else limits
+        if self.collapsed or (lim.phase_check and self.phase_starved is not None and bool(self.phase_starved.any())):
+            return None
+        v = self.v_pu[self.bus_energized]
+        over = float(v.max()) - lim.v_max_pu if len(v) else 0.0
+        under = lim.v_min_pu - float(v.min()) if len(v) else 0.0
+        load = float(self.loading.max()) - lim.max_loading if len(self.loading) else 0.0
+        return np.maximum([over, under, load], 0.0)
 
     def violations(self, limits: PowerFlowLimits | None = None) -> list[str]:
         """Human-readable violations, worst first within each kind (buses, then branches)."""
@@ -313,3 +328,13 @@ def within_limits(feeder, switch_closed=None, load_served=None, limits: PowerFlo
     except NonRadialError:
         return False
     return res.feasible(limits)
+
+
+def limit_excess(feeder, switch_closed=None, load_served=None, limits: PowerFlowLimits | None = None,
+                 **kwargs) -> np.ndarray | None:
+    """:meth:`LinDistFlowResult.excess` of the LinDistFlow solution (None for a non-radial network)."""
+    try:
+        res = lindistflow(feeder, switch_closed, load_served, limits, **kwargs)
+    except NonRadialError:
+        return None
+    return res.excess(limits)

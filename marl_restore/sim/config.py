@@ -123,6 +123,13 @@ class SimConfig:
         switch_rules: ``"v2"``: opening a switch must not drop served load, closing must not trip
             anything that is lit (energizing up to a blown fuse is allowed); ``"paper"``: opening is
             always allowed, closing is refused when a newly reached section holds a known fault.
+        limit_rule: how the switching and re-fusing rules use the LinDistFlow ``limits``.
+            ``"no-worse"``: an operation that adds supply must leave the energized part within the
+            limits, or, when that part is already outside them (a lightly loaded part behind a
+            fixed-tap regulator above ``v_max_pu``), make no violation worse (over-voltage,
+            under-voltage and overload excess each no larger) and add none. ``"strict"`` (0.7 and
+            earlier, the paper): the result must be within the limits, so no closing is possible
+            while the lit part is outside them, even one that brings it back.
         reveal_on_energize: re-energizing a section with an unknown fault trips its protection
             again, which reports the fault at once.
         patrols: crews may patrol a dark section to find its damage.
@@ -157,6 +164,7 @@ class SimConfig:
     min_work_h: float = 1.0
     fuse_latch: bool = True
     switch_rules: str = "v2"
+    limit_rule: str = "no-worse"
     reveal_on_energize: bool = True
     patrols: bool = True
     tree_work: bool = True
@@ -174,7 +182,8 @@ class SimConfig:
         base = cls()
         if name == "paper":
             base = replace(base, crew_mix="line", shift_h=12.0, rest_h=12.0, shift_starts_h=(), job_rule="fit",
-                           max_crews_per_job=1, fuse_latch=False, switch_rules="paper", reveal_on_energize=False,
+                           max_crews_per_job=1, fuse_latch=False, switch_rules="paper", limit_rule="strict",
+                           reveal_on_energize=False,
                            patrols=False, tree_work=False,
                            limits=replace(base.limits, phase_check=False))  # 0.2 had no phase check
         return replace(base, **overrides)
@@ -271,6 +280,8 @@ class SimConfig:
             bad("job_rule", "must be 'handover' or 'fit'")
         if self.switch_rules not in ("v2", "paper"):
             bad("switch_rules", "must be 'v2' or 'paper'")
+        if self.limit_rule not in ("no-worse", "strict"):
+            bad("limit_rule", "must be 'no-worse' or 'strict'")
         if self.illegal_action not in ("raise", "hold"):
             bad("illegal_action", "must be 'raise' or 'hold'")
         if not isinstance(self.limits, PowerFlowLimits):

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..grid.powerflow import within_limits
+from ..grid.powerflow import limit_excess, within_limits
 from ..grid.supply_tree import supply_tree
 
 __all__ = ["NetworkState", "limits_ok"]
@@ -26,7 +26,8 @@ _KNOWN = ("known", "switch_closed", "blown")
 _DEPENDS = {"sections_on": _TRUE, "isolated": _TRUE, "blocked": _TRUE, "expected_on": _KNOWN, "value": _KNOWN,
             "section_gain": _KNOWN, "fuse_ok": _KNOWN, "fuse_gain": _KNOWN,
             "switch_ok": _KNOWN + ("working",), "switch_gain": _KNOWN + ("working",),
-            "switch_restored": _KNOWN + ("working",), "section_gain_restored": _KNOWN}
+            "switch_restored": _KNOWN + ("working",), "section_gain_restored": _KNOWN,
+            "limit_excess": _KNOWN}
 
 
 def limits_ok(feeder, switch_closed, load_served, bus_energized, limits, open_branches=None) -> bool:
@@ -41,6 +42,17 @@ def limits_ok(feeder, switch_closed, load_served, bus_energized, limits, open_br
                          open_branches=open_branches)
 
 
+def excess_of(feeder, switch_closed, load_served, bus_energized, limits, open_branches=None) -> np.ndarray | None:
+    """``[over-voltage, under-voltage, overload]`` excess of the energized part beyond the limits
+    (:meth:`~marl_restore.grid.powerflow.LinDistFlowResult.excess`; None: non-radial, collapsed or
+    phase-starved), with the source-only case of :func:`limits_ok`."""
+    if int(np.sum(bus_energized)) <= 1:
+        v = limits.source_for(feeder)
+        return np.maximum([v - limits.v_max_pu, limits.v_min_pu - v, 0.0], 0.0)
+    return limit_excess(feeder, switch_closed, load_served, limits, bus_energized=bus_energized,
+                        open_branches=open_branches)
+
+
 class NetworkState:
     """Damage (true and known), switch states, blown fuses and the crews' work sites of one episode.
 
@@ -50,15 +62,20 @@ class NetworkState:
         fuse_latch: blown fuses stay open until re-fused.
         switch_rules: ``"v2"`` or ``"paper"`` (see :class:`~marl_restore.sim.SimConfig`).
         reveal: operations that trip on unknown faults report them.
+        limit_rule: ``"no-worse"`` or ``"strict"`` (see :class:`~marl_restore.sim.SimConfig`).
     """
 
-    def __init__(self, feeder, limits, fuse_latch: bool = False, switch_rules: str = "paper", reveal: bool = False):
+    def __init__(self, feeder, limits, fuse_latch: bool = False, switch_rules: str = "paper", reveal: bool = False,
+                 limit_rule: str = "strict"):
+        if limit_rule not in ("no-worse", "strict"):
+            raise ValueError(f"NetworkState: limit_rule = {limit_rule!r} must be 'no-worse' or 'strict'")
         self.feeder = feeder
         self.topo = feeder.topology
         self.limits = limits
         self.fuse_latch = fuse_latch
         self.switch_rules = switch_rules
         self.reveal = reveal
+        self.limit_rule = limit_rule
         n = feeder.components.n
         self.damaged = np.zeros(n, bool)
         self.known = np.zeros(n, bool)
@@ -376,7 +393,8 @@ class NetworkState:
         damage; closing must keep the network radial, light something new and darken nothing that
         is lit under the known damage (so energizing up to a blown fuse is fine, closing into a
         fault that would trip a recloser is not), energize no worked-on section, and stay within
-        the LinDistFlow limits. A switch known to be damaged cannot be operated.
+        the LinDistFlow limits (with ``limit_rule="no-worse"``: or make no existing violation worse,
+        see :meth:`_limits_allow`). A switch known to be damaged cannot be operated.
         """
         return self._cached("switch_ok", self._switch_feasible)
 
@@ -397,9 +415,32 @@ class NetworkState:
             if not self._closing_ok(self.switch_closed, s, faulted):
                 continue  # a loop, a known fault (or a trip) or nothing new would be energized
             bus_on, served = self._known_state(trial)
-            ok[s] = limits_ok(self.feeder, trial, served, bus_on, self.limits, self.blown_fuse_branches()) \
-                and not self._starves(trial)
+            ok[s] = self._limits_allow(trial, served, bus_on, self.blown_fuse_branches()) and not self._starves(trial)
         return ok
+
+    def _limits_allow(self, switch_closed, served, bus_on, open_branches) -> bool:
+        """Whether an operation that leads to this known state passes the LinDistFlow limits under
+        ``limit_rule``: within them, or (``"no-worse"``) the lit part is outside them now and no
+        excess (over-voltage, under-voltage, overload) grows. Closing a switch into a dark area
+        behind a lightly loaded fixed-tap regulator at 1.08 pu lowers that voltage: a strict rule
+        refuses it and leaves the area dark for good."""
+        if limits_ok(self.feeder, switch_closed, served, bus_on, self.limits, open_branches):
+            return True
+        if self.limit_rule != "no-worse":
+            return False
+        now = self.limit_excess_now()
+        if now is None or not now.any():
+            return False
+        trial = excess_of(self.feeder, switch_closed, served, bus_on, self.limits, open_branches)
+        return trial is not None and bool(np.all(trial <= now + 1e-9))
+
+    def limit_excess_now(self) -> np.ndarray | None:
+        """``[over-voltage, under-voltage, overload]`` excess of the lit part under the known damage
+        now (zeros when within the limits; see :func:`excess_of`). Cached per network version."""
+        def f():
+            bus_on, served = self._known_state(self.switch_closed)
+            return excess_of(self.feeder, self.switch_closed, served, bus_on, self.limits, self.blown_fuse_branches())
+        return self._cached("limit_excess", f)
 
     def _starves(self, switch_closed: np.ndarray, blown: np.ndarray | None = None) -> bool:
         """Whether the configuration (switches, blown fuses: default the current ones) would feed
@@ -510,8 +551,8 @@ class NetworkState:
                 trial2[t] = True
                 bus_on, served = self._known_state(trial2)
                 kw2 = self.topo.kw_of(served) - base
-                if kw2 > best and limits_ok(self.feeder, trial2, served, bus_on, self.limits,
-                                            self.blown_fuse_branches()) and not self._starves(trial2):
+                if kw2 > best and self._limits_allow(trial2, served, bus_on, self.blown_fuse_branches()) \
+                        and not self._starves(trial2):
                     best = kw2
             out[s, 2] = best
         return out
@@ -546,7 +587,8 @@ class NetworkState:
     def fuse_refusable(self) -> np.ndarray:
         """Per fuse: blown, no known unrepaired fault would blow it again, and putting it back keeps
         the network radial (its lateral is not back-fed through a tie), starves no bus and stays
-        within the LinDistFlow limits under the known damage."""
+        within the LinDistFlow limits under the known damage (or, with ``limit_rule="no-worse"``,
+        makes no existing violation worse)."""
         def f():
             out = np.zeros(len(self.blown), bool)
             if not self.fuse_latch:
@@ -562,8 +604,7 @@ class NetworkState:
                 if not topo.is_radial(self.switch_closed, trial) or self._starves(self.switch_closed, trial):
                     continue  # its lateral is back-fed through a tie: re-fusing would close a loop
                 bus_on, served = self._known_state(self.switch_closed, trial)
-                out[fz] = limits_ok(self.feeder, self.switch_closed, served, bus_on, self.limits,
-                                    topo.fuse_branch[trial])
+                out[fz] = self._limits_allow(self.switch_closed, served, bus_on, topo.fuse_branch[trial])
             return out
         return self._cached("fuse_ok", f)
 

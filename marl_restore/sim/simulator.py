@@ -95,7 +95,8 @@ class Simulator:
         self.scenario = scenario
         self.t = 0.0
         self.queue = EventQueue()
-        self.net = NetworkState(self.feeder, cfg.limits, cfg.fuse_latch, cfg.switch_rules, cfg.reveal_on_energize)
+        self.net = NetworkState(self.feeder, cfg.limits, cfg.fuse_latch, cfg.switch_rules, cfg.reveal_on_energize,
+                                cfg.limit_rule)
         known0 = scenario.damaged & (scenario.confirm_h <= 0.0)
         self.net.reset(scenario.damaged, known0)
         self.router = Router(self.roads)

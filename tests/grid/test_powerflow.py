@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from marl_restore.grid import load_feeder
-from marl_restore.grid.powerflow import (NonRadialError, PowerFlowLimits, lindistflow, within_limits)
+from marl_restore.grid.powerflow import NonRadialError, PowerFlowLimits, limit_excess, lindistflow, within_limits
 
 pytest.importorskip("pandapower")
 from marl_restore.grid.ac import run_ac, to_pandapower  # noqa: E402
@@ -144,6 +144,10 @@ def test_overload_reported():
     assert not within_limits(f, load_scale=3.0)
     # loose limits accept it
     assert res.feasible(PowerFlowLimits(v_min_pu=0.5, v_max_pu=1.5, max_loading=10.0))
+    # the excess per kind: [over-voltage, under-voltage, overload], from the extreme values
+    assert res.excess().tolist() == [max(res.v_max - 1.07, 0.0), 0.95 - res.v_min, float(res.loading.max()) - 1.5]
+    assert res.excess()[1] > 0 and res.excess()[2] > 0
+    assert lindistflow(f).excess().tolist() == [0.0, 0.0, 0.0]
 
 
 def test_limits_validate():
@@ -163,6 +167,7 @@ def test_source_voltage_and_non_radial():
     with pytest.raises(NonRadialError):
         lindistflow(f, {"Sw7": True, "Sw8": True, "Sw5": False})
     assert not within_limits(f, {"Sw5": False, "Sw8": True})
+    assert limit_excess(f, {"Sw7": True, "Sw8": True, "Sw5": False}) is None  # no excess measures a loop
 
 
 def test_to_pandapower_net():

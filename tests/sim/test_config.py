@@ -26,6 +26,7 @@ from marl_restore.sim.config import MAX_CREWS, MAX_HORIZON_H
     ({"horizon_h": MAX_HORIZON_H + 1}, "horizon_h"),
     ({"break_h": -0.5}, "break_h"),
     ({"illegal_action": "ignore"}, "illegal_action"),
+    ({"limit_rule": "lax"}, "limit_rule"),
     ({"replan_on_tickets": 1}, "replan_on_tickets"),
     ({"shift_offsets_h": [0.0, 1.0, 2.0]}, "shift_offsets_h"),
     ({"n_crews": 2, "shift_offsets_h": (0.0,)}, "shift_offsets_h"),

@@ -40,6 +40,25 @@ LOOP5 = {
 SW1, TIE = 0, 1
 LOOSE = PowerFlowLimits()
 
+# loop5 with the D side behind a fixed-tap regulator 1 km down a line (S -L0- M -REG(1.09)- R -L3-
+# D -TIE- C): lightly loaded, R and D sit above v_max_pu 1.07, and loading the L0 line lowers them
+REG5 = {
+    "buses.csv": "bus,x,y,base_kv_ll,n_phases,is_source\nS,0,0,4.16,3,true\nA,1,0,4.16,3,false\n"
+                 "B,2,0,4.16,3,false\nC,2,1,4.16,3,false\nM,0,1,4.16,3,false\nR,0,1,4.16,3,false\n"
+                 "D,1,1,4.16,3,false\n",
+    "lines.csv": LOOP5["lines.csv"].replace("L3,S,D,3,0.075", "L0,S,M,3,1.0,km,,false,false,0.3,0.4\nL3,R,D,3,0.075"),
+    "branches.csv": LOOP5["branches.csv"].replace(
+        "Line.L3,line,S,D,3,false", "Line.L0,line,S,M,3,false\nTransformer.REG,regulator,M,R,3,false\n"
+                                    "Line.L3,line,R,D,3,false"),
+    "transformers.csv": "name,is_regulator,bus1,bus2,kv1,kv2,kva1,pct_r1,pct_r2,xhl_pct\n"
+                        "REG,true,M,R,4.16,4.16,10000,0.0005,0.0005,0.01\n",
+    "regulators.csv": "name,transformer,published_tap_pu\ncREG,REG,1.09\n",
+    "loads.csv": LOOP5["loads.csv"],
+    "critical_loads.csv": LOOP5["critical_loads.csv"],
+    "protection.csv": "device,branch,kind\nBRK,L1,breaker\nR0,L0,recloser\n",
+    "depots.csv": LOOP5["depots.csv"],
+}
+
 
 @pytest.fixture(scope="module")
 def loop5(tmp_path_factory):
@@ -49,18 +68,27 @@ def loop5(tmp_path_factory):
     return load_feeder(d)
 
 
+@pytest.fixture(scope="module")
+def reg5(tmp_path_factory):
+    d = tmp_path_factory.mktemp("reg5")
+    for name, text in REG5.items():
+        (d / name).write_text(text)
+    with pytest.warns(UserWarning, match="violates the default power-flow limits"):
+        return load_feeder(d)
+
+
 def _c(feeder, name):
     return feeder.components.names.index(name)
 
 
-def _net(feeder, damaged=(), known=None, limits=LOOSE):
+def _net(feeder, damaged=(), known=None, limits=LOOSE, **kw):
     n = feeder.components.n
     dmg = np.zeros(n, bool)
     dmg[[_c(feeder, c) if isinstance(c, str) else c for c in damaged]] = True
     kn = dmg.copy() if known is None else np.zeros(n, bool)
     if known is not None:
         kn[[_c(feeder, c) if isinstance(c, str) else c for c in known]] = True
-    net = NetworkState(feeder, limits)
+    net = NetworkState(feeder, limits, **kw)
     net.reset(dmg, kn)
     return net
 
@@ -281,6 +309,64 @@ def test_closing_must_stay_within_the_limits(loop5):
     assert net.switch_gain_kw()[SW1].tolist() == [0.0, 0.0, 0.0]
     net2 = _net(loop5, damaged=["pole:L1:1"], limits=tight)
     assert net2.switch_gain_kw()[SW1].tolist() == [0.0, 0.0, 0.0]   # opening is allowed; its two-step isn't
+
+
+def test_a_closing_that_brings_an_over_voltage_down_is_allowed_under_no_worse(reg5):
+    """With A's fault tripping the breaker and SW1 open, only S-M-R-D is lit, at 50 kW: R is at
+    1.09 sqrt(1 - 2 (r 0.05 + x 0.005)) with the 1 km of L0 (r = 0.3 / 4.16^2, x = 0.4 / 4.16^2
+    pu), above v_max_pu 1.07. Closing TIE back-feeds B and C (400 kW more) through L0 and lowers
+    R to 1.09 sqrt(1 - 2 (r 0.45 + x 0.045)): still above 1.07, so ``strict`` refuses it (the
+    area stays dark for good), ``no-worse`` allows it."""
+    r, x = 0.3 / 4.16 ** 2, 0.4 / 4.16 ** 2
+    v_now = 1.09 * np.sqrt(1 - 2 * (r * 0.05 + x * 0.005))
+    v_closed = 1.09 * np.sqrt(1 - 2 * (r * 0.45 + x * 0.045))
+    assert 1.07 < v_closed < v_now
+    for rule, allowed in (("strict", False), ("no-worse", True)):
+        net = _net(reg5, damaged=["pole:L1:1"], switch_rules="v2", limit_rule=rule)
+        net.set_switch(SW1, False)
+        assert net.limit_excess_now() == pytest.approx([v_now - 1.07, 0.0, 0.0], abs=2e-6)  # the regulator's 1e-4 pu
+        assert net.switch_toggle_feasible().tolist() == [False, allowed]
+        assert net.switch_gain_kw()[TIE, 0] == (400.0 if allowed else 0.0)
+    # the two-step lookahead of opening SW1 (then closing TIE) follows the same rule
+    for rule, best in (("strict", 0.0), ("no-worse", 400.0)):
+        assert _net(reg5, damaged=["pole:L1:1"], switch_rules="v2", limit_rule=rule).switch_gain_kw()[SW1, 2] == best
+
+
+def test_no_worse_refuses_a_new_violation_or_a_larger_one(reg5, loop5):
+    # the same closing with L0 allowed 10 % loading: 450 kVA on its 2882 kVA rating is 0.156, a new
+    # overload that the lower over-voltage does not buy
+    net = _net(reg5, damaged=["pole:L1:1"], limits=PowerFlowLimits(max_loading=0.1), switch_rules="v2",
+               limit_rule="no-worse")
+    net.set_switch(SW1, False)
+    assert net.limit_excess_now()[2] == 0.0 and not net.switch_toggle_feasible()[TIE]
+    # loop5 with v_min 0.99995: D at 50 kW is at sqrt(1 - 2 (r 0.05 + x 0.005)) with L3's 75 m, under
+    # v_min by 2.37e-5 pu; closing TIE adds 400 kW on L3 and deepens it: refused
+    r, x = 0.3 * 0.075 / 4.16 ** 2, 0.4 * 0.075 / 4.16 ** 2
+    net = _net(loop5, damaged=["pole:L1:1"], limits=PowerFlowLimits(v_min_pu=0.99995), limit_rule="no-worse")
+    net.set_switch(SW1, False)
+    assert net.limit_excess_now()[1] == pytest.approx(0.99995 - np.sqrt(1 - 2 * (r * 0.05 + x * 0.005)), rel=1e-9)
+    assert not net.switch_toggle_feasible()[TIE]
+
+
+def test_re_fusing_under_an_over_voltage_source(tiny):
+    """tiny held at 1.08 pu (v_max 1.07): every lit state is 0.01 pu over at the source, whatever
+    the load. Re-fusing F3 after its fault is repaired leaves that excess as it is: ``no-worse``
+    allows it, ``strict`` never can."""
+    hot = PowerFlowLimits(source_v_pu=1.08)
+    for rule, allowed in (("strict", False), ("no-worse", True)):
+        net = NetworkState(tiny, hot, fuse_latch=True, switch_rules="v2", limit_rule=rule)
+        dmg = np.zeros(tiny.components.n, bool)
+        dmg[POLE_L3] = True
+        net.reset(dmg, dmg)
+        assert net.blown.tolist() == [False, True]
+        net.repair(POLE_L3)
+        assert net.limit_excess_now() == pytest.approx([0.01, 0.0, 0.0], abs=1e-12)
+        assert net.fuse_refusable().tolist() == [False, allowed]
+
+
+def test_limit_rule_is_checked():
+    with pytest.raises(ValueError, match="limit_rule"):
+        NetworkState(None, LOOSE, limit_rule="lax")
 
 
 def test_limits_ok_with_only_the_source_energized(tiny):
