@@ -9,12 +9,15 @@ from marl_restore.policies import env_info, make_policy, pretrained_path, run_ep
 def test_multi_is_shipped_and_is_not_a_feeder():
     multi = pretrained_path("multi")
     assert multi is not None and multi.is_file()
-    assert "multi" not in shipped_feeders() and "ieee13" in shipped_feeders()
+    assert "multi" not in shipped_feeders() and shipped_feeders() == ("ieee123", "ieee13")
     ck = load_checkpoint(multi)
     assert {"ieee13", "ieee123"} <= set(ck["feeders"]) and len(ck["feeders"]) > 2 and ck["optimizer"] is None
+    # the 0.8 multi.pt was trained with the 0.7 lookahead features; the per-feeder files were migrated
+    assert "migrated_features" not in ck["extra"]
+    assert "migrated_features" in load_checkpoint(pretrained_path("ieee123"))["extra"]
     assert shipped_policy("ieee13") == pretrained_path("ieee13")  # a feeder's own policy comes first
+    assert shipped_policy("ieee123") == pretrained_path("ieee123") != multi  # the 0.6 multi.pt (0.8)
     assert shipped_policy("my_feeder") == multi
-    assert shipped_policy("ieee123") == multi  # no ieee123 policy measured better than multi.pt (0.6)
     assert shipped_policy("my_feeder", "imitation") is None  # no many-feeder imitation ships
 
 

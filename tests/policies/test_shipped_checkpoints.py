@@ -17,7 +17,8 @@ OLD_COMPONENT = ["known_damaged", "est_repair_12h", "travel_10h", "reachable", "
 
 @pytest.mark.parametrize("feeder,k", [("ieee13", 6), ("ieee123", 12)])
 def test_shipped_checkpoints_load_and_play_legal_actions(feeder, k):
-    path = shipped_policy(feeder)  # ieee123 has no file of its own: multi.pt
+    path = shipped_policy(feeder)  # each has a file of its own
+    assert path == pretrained_path(feeder)
     ck = load_checkpoint(path)
     assert ck["features"] == feature_layout() and ck["optimizer"] is None
     e = make_env(feeder, k, "hurricane")
