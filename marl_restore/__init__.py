@@ -12,5 +12,5 @@ the one episode loop), ``train`` (MAPPO), ``replay`` (recording, inspection, the
 the safe file writer; both import nothing from the rest.
 """
 
-__version__ = "0.8.0"
+__version__ = "0.8.1"
 __all__ = ["__version__"]

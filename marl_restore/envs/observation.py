@@ -20,7 +20,8 @@ them by name):
   can reopen it), claimed.
 * ``switch`` (n_switches, .): closed, operable now, claimed, travel time from this crew (h / 10;
   0 for SCADA), MW served gained by operating it now under the known damage (its critical part),
-  the gain of opening it and then closing a tie into the isolated part (two-step lookahead), remote,
+  the gain of opening it and then closing one open switch, beyond what that closing gains without
+  the opening (two-step lookahead, since 0.8.1: isolate, then back-feed through a tie), remote,
   and the gain of opening it once the known damage outside the part it cuts off is repaired (the
   sectionalizing lookahead: negative by the healthy load an opening in a dark feeder will cut).
 * ``fuse`` (n_fuses, .): blown, re-fusable now, claimed, travel time, MW (critical MW) re-fusing restores.

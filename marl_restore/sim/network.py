@@ -521,9 +521,12 @@ class NetworkState:
 
         Columns: kW served gained by toggling it now (negative when it drops load), the critical
         part of that gain, and a two-step lookahead for opening a closed switch: the best gain of
-        opening it and then closing one normally-open tie into the isolated part (feasible within
-        the limits), which is how a fault is isolated and its downstream back-fed. Infeasible
-        toggles get 0. Cached per network version.
+        opening it and then closing one open switch (feasible within the limits), less what that
+        closing would gain on its own now, which is how a fault is isolated and its downstream
+        back-fed. An opening is credited only with what it makes possible: a closing that is
+        feasible without it adds nothing to its lookahead (before 0.8.1 it did, so every opening
+        that left such a closing feasible showed that closing's gain). Infeasible toggles get 0.
+        Cached per network version.
         """
         return self._cached("switch_gain", self._switch_gain)
 
@@ -541,8 +544,11 @@ class NetworkState:
             trial[s] = not trial[s]
             kw, crit = self._known_served_kw(trial)
             out[s, 0], out[s, 1] = kw - base, crit - base_crit
-            if not self.switch_closed[s]:
-                continue
+        # what each closing gains on its own now: an opening's lookahead is credited only beyond it
+        alone = np.where(ok & ~self.switch_closed, np.maximum(out[:, 0], 0.0), 0.0)
+        for s in np.flatnonzero(ok & self.switch_closed):
+            trial = self.switch_closed.copy()
+            trial[s] = False
             best = out[s, 0]
             for t in np.flatnonzero(~trial):
                 if t == s or damaged_sw[t] or not self._closing_ok(trial, int(t), faulted):
@@ -550,7 +556,7 @@ class NetworkState:
                 trial2 = trial.copy()
                 trial2[t] = True
                 bus_on, served = self._known_state(trial2)
-                kw2 = self.topo.kw_of(served) - base
+                kw2 = self.topo.kw_of(served) - base - alone[t]
                 if kw2 > best and self._limits_allow(trial2, served, bus_on, self.blown_fuse_branches()) \
                         and not self._starves(trial2):
                     best = kw2

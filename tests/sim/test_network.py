@@ -40,6 +40,16 @@ LOOP5 = {
 SW1, TIE = 0, 1
 LOOSE = PowerFlowLimits()
 
+# loop5 with a second, independent feeder S -L5(recloser)- E -SW2- F (LE 70, LF 30 kW): sections
+# {S}, {A}, {B, C}, {D}, {E}, {F}; SW2 has no tie behind it
+LOOP7 = dict(
+    LOOP5,
+    **{"buses.csv": LOOP5["buses.csv"] + "E,-1,0,4.16,3,false\nF,-2,0,4.16,3,false\n",
+       "lines.csv": LOOP5["lines.csv"] + "L5,S,E,3,0.075,km,,false,false,0.3,0.4\nSW2,E,F,3,0,none,,true,false,,\n",
+       "branches.csv": LOOP5["branches.csv"] + "Line.L5,line,S,E,3,false\nLine.SW2,switch,E,F,3,false\n",
+       "loads.csv": LOOP5["loads.csv"] + "LE,E,70,7\nLF,F,30,3\n",
+       "protection.csv": LOOP5["protection.csv"] + "R5,L5,recloser\n"})
+
 # loop5 with the D side behind a fixed-tap regulator 1 km down a line (S -L0- M -REG(1.09)- R -L3-
 # D -TIE- C): lightly loaded, R and D sit above v_max_pu 1.07, and loading the L0 line lowers them
 REG5 = {
@@ -64,6 +74,14 @@ REG5 = {
 def loop5(tmp_path_factory):
     d = tmp_path_factory.mktemp("loop5")
     for name, text in LOOP5.items():
+        (d / name).write_text(text)
+    return load_feeder(d)
+
+
+@pytest.fixture(scope="module")
+def loop7(tmp_path_factory):
+    d = tmp_path_factory.mktemp("loop7")
+    for name, text in LOOP7.items():
         (d / name).write_text(text)
     return load_feeder(d)
 
@@ -225,6 +243,24 @@ def test_back_feed_around_a_fault_upstream(loop5):
     net.set_switch(TIE, True)
     assert _served(loop5, net) == {"LB", "LC", "LD"}
     assert limits_ok(loop5, net.switch_closed, net.state()[1], net.state()[0], LOOSE)
+
+
+def test_two_step_lookahead_credits_only_what_the_opening_makes_possible(loop7):
+    """Faults at A (L1) and E (L5): A, B, C, E and F are dark, D (50 kW) is lit. SW1 is opened, so
+    closing the tie back-feeds B and C (+400 kW) on its own. Opening SW2 (dark on both sides)
+    gains nothing now, and closing the tie after it gains no more than closing it without it: its
+    lookahead is 0, not the tie's 400 (the 0.7 lookahead credited every such opening with it)."""
+    t = loop7.topology
+    sw1, tie, sw2 = (t.switch_names.index(n) for n in ("SW1", "TIE", "SW2"))
+    net = _net(loop7, damaged=["pole:L1:1", "pole:L5:1"])
+    assert _served(loop7, net) == {"LD"}
+    g = net.switch_gain_kw()
+    assert g[sw1].tolist() == [0.0, 0.0, 400.0]  # the back-feed it makes possible (the tie loops now)
+    assert g[sw2].tolist() == [0.0, 0.0, 0.0]
+    net.set_switch(sw1, False)
+    g = net.switch_gain_kw()
+    assert g[tie].tolist() == [400.0, 150.0, 0.0] and net.switch_toggle_feasible()[sw2]
+    assert g[sw2].tolist() == [0.0, 0.0, 0.0]
 
 
 def test_sectionalizing_lookahead_by_hand(loop5):
