@@ -70,27 +70,26 @@ REG5 = {
 }
 
 
+def _folder(tmp_path_factory, name, files):
+    d = tmp_path_factory.mktemp(name)
+    for file, text in files.items():
+        (d / file).write_text(text)
+    return d
+
+
 @pytest.fixture(scope="module")
 def loop5(tmp_path_factory):
-    d = tmp_path_factory.mktemp("loop5")
-    for name, text in LOOP5.items():
-        (d / name).write_text(text)
-    return load_feeder(d)
+    return load_feeder(_folder(tmp_path_factory, "loop5", LOOP5))
 
 
 @pytest.fixture(scope="module")
 def loop7(tmp_path_factory):
-    d = tmp_path_factory.mktemp("loop7")
-    for name, text in LOOP7.items():
-        (d / name).write_text(text)
-    return load_feeder(d)
+    return load_feeder(_folder(tmp_path_factory, "loop7", LOOP7))
 
 
 @pytest.fixture(scope="module")
 def reg5(tmp_path_factory):
-    d = tmp_path_factory.mktemp("reg5")
-    for name, text in REG5.items():
-        (d / name).write_text(text)
+    d = _folder(tmp_path_factory, "reg5", REG5)
     with pytest.warns(UserWarning, match="violates the default power-flow limits"):
         return load_feeder(d)
 
